@@ -7,7 +7,9 @@ Steps, the same for every FMU of the project:
    subclass of the shell, named after the model identifier (it also works
    around a reference-count bug of pythonfmu 0.7.0, see the template);
 2. let pythonfmu's ``FmuBuilder`` package it with the project's packages as
-   resources;
+   resources, with the C extensions that mypyc compiled from their physics
+   modules for the building Python (``setup.py``; the sources go in too, so
+   another Python runs the same code interpreted);
 3. replace pythonfmu's model description by the complete one of
    :mod:`fmu_kit.model_description`;
 4. install the FMI shim (:mod:`fmu_kit.shim`) as the Linux binary, which maps
@@ -17,6 +19,8 @@ Steps, the same for every FMU of the project:
 from __future__ import annotations
 
 import importlib
+import importlib.machinery
+import importlib.util
 import shutil
 import tempfile
 import zipfile
@@ -67,16 +71,43 @@ def build_fmu(shell: str, model_identifier: str, packages: list[Path], dest_dir:
         entry.write_text(_ENTRY_TEMPLATE.format(identifier=model_identifier, module=module_name,
                                                 shell=class_name))
         staging = Path(tmp) / "packages"
+        project_files = []
         for package in packages:
             shutil.copytree(package, staging / package.name,
                             ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "*.so", "*.o", "*.c", "*.h"))
-        built = FmuBuilder.build_FMU(entry, dest=Path(tmp) / "out",
-                                     project_files=[staging / p.name for p in packages])
+            project_files.append(staging / package.name)
+            project_files += _compiled_modules(package, staging)
+        built = FmuBuilder.build_FMU(entry, dest=Path(tmp) / "out", project_files=project_files)
         xml = model_description(slave_class, model_identifier,
                                 f"fmu_kit with PythonFMU {pythonfmu.__version__}")
         _replace_member(built, "modelDescription.xml", xml, fmu_path)
     install_shim(fmu_path)
     return fmu_path
+
+
+def _compiled_modules(package: Path, staging: Path) -> list[Path]:
+    """Copy the package's compiled modules for this Python into ``staging``; returns the top-level extras.
+
+    mypyc compiles each module of a package (``setup.py``) to
+    ``<module><suffix>`` beside its source, calling into the package's native
+    library ``<package>__mypyc<suffix>``, a top-level module.  The modules go
+    into the staged package, and the library, found where Python imports it
+    from, is returned to go beside the packages in the resources.  A package
+    without compiled modules (a pure-Python install) gets none.
+    """
+    suffix = importlib.machinery.EXTENSION_SUFFIXES[0]
+    modules = [p for p in package.glob(f"*{suffix}") if p.with_name(p.name[:-len(suffix)] + ".py").is_file()]
+    if not modules:
+        return []
+    for module in modules:
+        shutil.copy2(module, staging / package.name / module.name)
+    spec = importlib.util.find_spec(f"{package.name}__mypyc")
+    if spec is None or spec.origin is None:
+        raise FileNotFoundError(f"{package.name} has compiled modules but no native library "
+                                f"{package.name}__mypyc{suffix}; reinstall the project (pip install -e .)")
+    library = staging / Path(spec.origin).name
+    shutil.copy2(spec.origin, library)
+    return [library]
 
 
 def _replace_member(source: Path, member: str, data: bytes, target: Path) -> None:

@@ -1,5 +1,6 @@
 """The chassis library (vehicle_fmus.chassis) against closed forms of its equations and its scheme."""
 
+import itertools
 import math
 
 import pytest
@@ -191,12 +192,19 @@ def test_derivatives_that_cancel_the_inertia_are_refused():
 
 
 def test_solve3_with_pivoting_solves_a_badly_scaled_system():
-    matrix = [[1e-9, 2.0, 0.0], [3.0e4, 1.0, -2.0], [0.0, -5.0, 7.0e5]]
+    matrix = ((1e-9, 2.0, 0.0), (3.0e4, 1.0, -2.0), (0.0, -5.0, 7.0e5))
     x = (1.5, -2.0, 3e-4)
-    rhs = [sum(a * b for a, b in zip(row, x)) for row in matrix]
+    rhs = tuple(sum(a * b for a, b in zip(row, x)) for row in matrix)
     assert solve3(matrix, rhs, "test") == pytest.approx(x, rel=1e-12)
+    # every pivot order: the rows permuted, the solution unchanged
+    for order in itertools.permutations(range(3)):
+        permuted = tuple(matrix[i] for i in order)
+        assert solve3(permuted, tuple(rhs[i] for i in order), "test") == pytest.approx(x, rel=1e-12)
     with pytest.raises(ValueError, match="test"):
-        solve3([[1.0, 2.0, 3.0], [2.0, 4.0, 6.0], [0.0, 1.0, 1.0]], [1.0, 2.0, 3.0], "test")
+        solve3(((1.0, 2.0, 3.0), (2.0, 4.0, 6.0), (0.0, 1.0, 1.0)), (1.0, 2.0, 3.0), "test")
+    for bad in (math.nan, math.inf):
+        with pytest.raises(ValueError, match="not finite"):
+            solve3(((1.0, 0.0, 0.0), (0.0, bad, 0.0), (0.0, 0.0, 1.0)), (1.0, 2.0, 3.0), "test")
 
 
 def coupled_with_the_track_force_law(chassis, belt_speeds, dt, duration, state):

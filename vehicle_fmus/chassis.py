@@ -95,6 +95,10 @@ from typing import NamedTuple, Sequence
 SIDES = ("left", "right")
 """The two tracks, in the order of every per-track sequence of this module."""
 
+Vector3 = tuple[float, float, float]
+Matrix3 = tuple[Vector3, Vector3, Vector3]
+"""Rows of a 3x3 matrix.  Fixed-size float tuples are unboxed C structs in mypyc's compiled code."""
+
 QUASI_STATIC = 1
 """quasi_static = 1: no vertical states, static suspension deflection under the last step's forces."""
 
@@ -257,7 +261,7 @@ class Chassis:
         p = self.parameters
         x = p.x_t
         pitch_moment = -x * self.static_load + p.k_theta * s.pitch + p.c_theta * s.pitch_rate
-        return tuple(
+        left, right = (
             TrackInputs(
                 s.u - s.r * y, s.v + s.r * x, s.r,
                 self.static_load - p.k_z * (s.heave + y * s.roll - x * s.pitch)
@@ -266,6 +270,7 @@ class Chassis:
             )
             for y in self.track_y
         )
+        return left, right
 
     def gravity(self, psi: float) -> tuple[float, float]:
         """In-plane gravity per unit mass in the body frame at heading ``psi``, (g_x, g_y) [m/s^2]."""
@@ -283,11 +288,10 @@ class Chassis:
         g_x, g_y = self.gravity(s.psi)
         wrench, jacobian = self._ground_wrench(forces)
         residual = (wrench[0] + m * (s.v * s.r + g_x), wrench[1] + m * (g_y - s.u * s.r), wrench[2])
-        gyroscopic = ((0.0, m * s.r, m * s.v), (-m * s.r, 0.0, -m * s.u), (0.0, 0.0, 0.0))
-        mass = (m, m, p.I_z)
-        matrix = [[(mass[i] if i == j else 0.0) - dt * (jacobian[i][j] + gyroscopic[i][j])
-                   for j in range(3)] for i in range(3)]
-        dnu = solve3(matrix, [dt * f for f in residual], "the body-velocity step (M - dt A)")
+        gyroscopic: Matrix3 = ((0.0, m * s.r, m * s.v), (-m * s.r, 0.0, -m * s.u), (0.0, 0.0, 0.0))
+        matrix = _sum3(_diagonal3((m, m, p.I_z)), _scaled3(-dt, _sum3(jacobian, gyroscopic)))
+        dnu = solve3(matrix, (dt * residual[0], dt * residual[1], dt * residual[2]),
+                     "the body-velocity step (M - dt A)")
         force_x = wrench[0] + _dot(jacobian[0], dnu)
         force_y = wrench[1] + _dot(jacobian[1], dnu)
         u, v, r = s.u + dnu[0], s.v + dnu[1], s.r + dnu[2]
@@ -300,46 +304,42 @@ class Chassis:
         cos_h, sin_h = math.cos(heading), math.sin(heading)
         return ChassisState(
             s.X + arc * (u * cos_h - v * sin_h), s.Y + arc * (u * sin_h + v * cos_h), s.psi + r * dt,
-            u, v, r, *q, *rates, force_x / m + g_x, force_y / m + g_y,
+            u, v, r, q[0], q[1], q[2], rates[0], rates[1], rates[2], force_x / m + g_x, force_y / m + g_y,
         )
 
-    def _ground_wrench(self, forces: Sequence[TrackForces]):
+    def _ground_wrench(self, forces: Sequence[TrackForces]) -> tuple[Vector3, Matrix3]:
         """Sum of the tracks' wrenches about the CG, T_i^T F_i, and its derivative sum T_i^T J_i T_i."""
         x = self.parameters.x_t
-        wrench = [0.0, 0.0, 0.0]
-        jacobian = [[0.0] * 3 for _ in range(3)]
+        wrench: Vector3 = (0.0, 0.0, 0.0)
+        jacobian: Matrix3 = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
         for y, f in zip(self.track_y, forces):
-            wrench[0] += f.F_L
-            wrench[1] += f.F_T
-            wrench[2] += f.M_z + x * f.F_T - y * f.F_L
+            wrench = (wrench[0] + f.F_L, wrench[1] + f.F_T, wrench[2] + (f.M_z + x * f.F_T - y * f.F_L))
             # J_i T_i: the omega_z column picks up -y (v_x column) + x (v_y column).
-            rows = [(a, b, c - y * a + x * b) for a, b, c in (
-                (f.dF_L_dv_x, f.dF_L_dv_y, f.dF_L_domega_z),
-                (f.dF_T_dv_x, f.dF_T_dv_y, f.dF_T_domega_z),
-                (f.dM_z_dv_x, f.dM_z_dv_y, f.dM_z_domega_z))]
+            row_L = (f.dF_L_dv_x, f.dF_L_dv_y, f.dF_L_domega_z - y * f.dF_L_dv_x + x * f.dF_L_dv_y)
+            row_T = (f.dF_T_dv_x, f.dF_T_dv_y, f.dF_T_domega_z - y * f.dF_T_dv_x + x * f.dF_T_dv_y)
+            row_M = (f.dM_z_dv_x, f.dM_z_dv_y, f.dM_z_domega_z - y * f.dM_z_dv_x + x * f.dM_z_dv_y)
             # T_i^T (J_i T_i): the yaw row picks up -y (F_L row) + x (F_T row).
-            rows[2] = tuple(rows[2][j] - y * rows[0][j] + x * rows[1][j] for j in range(3))
-            for i in range(3):
-                for j in range(3):
-                    jacobian[i][j] += rows[i][j]
+            row_M = (row_M[0] - y * row_L[0] + x * row_T[0], row_M[1] - y * row_L[1] + x * row_T[1],
+                     row_M[2] - y * row_L[2] + x * row_T[2])
+            jacobian = _sum3(jacobian, (row_L, row_T, row_M))
         return wrench, jacobian
 
-    def _vertical_step(self, s: ChassisState, load: tuple[float, float, float], dt: float):
+    def _vertical_step(self, s: ChassisState, load: Vector3, dt: float) -> tuple[Vector3, Vector3]:
         """Heave, roll, pitch and their rates at the end of the step under the generalised ``load``."""
         K = self.stiffness
         if self.parameters.quasi_static == QUASI_STATIC:
             return solve3(K, load, "the static suspension deflection K q = f"), (0.0, 0.0, 0.0)
-        C, mass = self.damping, self.vertical_mass
+        mass = self.vertical_mass
         q0 = (s.heave, s.roll, s.pitch)
         w0 = (s.heave_rate, s.roll_rate, s.pitch_rate)
-        matrix = [[(mass[i] if i == j else 0.0) + dt * C[i][j] + dt * dt * K[i][j] for j in range(3)]
-                  for i in range(3)]
-        rhs = [mass[i] * w0[i] + dt * (load[i] - _dot(K[i], q0)) for i in range(3)]
+        matrix = _sum3(_sum3(_diagonal3(mass), _scaled3(dt, self.damping)), _scaled3(dt * dt, K))
+        rhs = (mass[0] * w0[0] + dt * (load[0] - _dot(K[0], q0)), mass[1] * w0[1] + dt * (load[1] - _dot(K[1], q0)),
+               mass[2] * w0[2] + dt * (load[2] - _dot(K[2], q0)))
         w1 = solve3(matrix, rhs, "the suspension step (M + dt C + dt^2 K)")
-        return tuple(q0[i] + dt * w1[i] for i in range(3)), tuple(w1)
+        return (q0[0] + dt * w1[0], q0[1] + dt * w1[1], q0[2] + dt * w1[2]), w1
 
 
-def _suspension_matrix(translational: float, rotational: float, x: float, half_b_sq: float):
+def _suspension_matrix(translational: float, rotational: float, x: float, half_b_sq: float) -> Matrix3:
     """``k sum a_i a_i^T + diag(0, 0, 2 k_rot)`` with a_i = (1, y_i, -x_t), y_i = +-B/2."""
     k = translational
     return ((2.0 * k, 0.0, -2.0 * k * x),
@@ -347,32 +347,71 @@ def _suspension_matrix(translational: float, rotational: float, x: float, half_b
             (-2.0 * k * x, 0.0, 2.0 * k * x * x + 2.0 * rotational))
 
 
-def solve3(matrix, rhs, what: str) -> list[float]:
+def _diagonal3(d: Vector3) -> Matrix3:
+    return ((d[0], 0.0, 0.0), (0.0, d[1], 0.0), (0.0, 0.0, d[2]))
+
+
+def _sum3(a: Matrix3, b: Matrix3) -> Matrix3:
+    return ((a[0][0] + b[0][0], a[0][1] + b[0][1], a[0][2] + b[0][2]),
+            (a[1][0] + b[1][0], a[1][1] + b[1][1], a[1][2] + b[1][2]),
+            (a[2][0] + b[2][0], a[2][1] + b[2][1], a[2][2] + b[2][2]))
+
+
+def _scaled3(factor: float, a: Matrix3) -> Matrix3:
+    return ((factor * a[0][0], factor * a[0][1], factor * a[0][2]),
+            (factor * a[1][0], factor * a[1][1], factor * a[1][2]),
+            (factor * a[2][0], factor * a[2][1], factor * a[2][2]))
+
+
+Row4 = tuple[float, float, float, float]
+"""A row of the augmented matrix (A | b) in :func:`solve3`."""
+
+
+def _subtract(row: Row4, factor: float, pivot: Row4) -> Row4:
+    return (row[0] - factor * pivot[0], row[1] - factor * pivot[1], row[2] - factor * pivot[2],
+            row[3] - factor * pivot[3])
+
+
+def solve3(matrix: Matrix3, rhs: Vector3, what: str) -> Vector3:
     """x with ``matrix x = rhs`` for a 3x3 system: Gaussian elimination with partial pivoting.
 
     Raises ValueError naming ``what`` when the matrix is singular to working
     precision (a pivot below 1e-13 of its largest entry) or not finite.
+    Unrolled on fixed-size tuples, which mypyc compiles to plain C (``setup.py``).
     """
-    rows = [list(matrix[i]) + [rhs[i]] for i in range(3)]
-    scale = max(abs(a) for row in matrix for a in row)
-    if not (math.isfinite(scale) and scale > 0.0):
+    r0 = (matrix[0][0], matrix[0][1], matrix[0][2], rhs[0])
+    r1 = (matrix[1][0], matrix[1][1], matrix[1][2], rhs[1])
+    r2 = (matrix[2][0], matrix[2][1], matrix[2][2], rhs[2])
+    entries = (abs(r0[0]), abs(r0[1]), abs(r0[2]), abs(r1[0]), abs(r1[1]), abs(r1[2]),
+               abs(r2[0]), abs(r2[1]), abs(r2[2]))
+    scale, total = max(entries), sum(entries)  # total is NaN if any entry is (max may skip a NaN)
+    if not (math.isfinite(scale) and total == total and scale > 0.0):
         raise ValueError(f"{what}: the matrix {matrix!r} is zero or not finite")
-    for k in range(3):
-        pivot = max(range(k, 3), key=lambda i: abs(rows[i][k]))
-        if abs(rows[pivot][k]) <= _SINGULAR_PIVOT * scale:
-            raise ValueError(f"{what}: the matrix {matrix!r} is singular")
-        rows[k], rows[pivot] = rows[pivot], rows[k]
-        for i in range(k + 1, 3):
-            factor = rows[i][k] / rows[k][k]
-            for j in range(k, 4):
-                rows[i][j] -= factor * rows[k][j]
-    x = [0.0, 0.0, 0.0]
-    for i in (2, 1, 0):
-        x[i] = (rows[i][3] - sum(rows[i][j] * x[j] for j in range(i + 1, 3))) / rows[i][i]
-    return x
+    limit = _SINGULAR_PIVOT * scale
+    # column 0: the first row with the largest |entry| is the pivot
+    if abs(r1[0]) > abs(r0[0]) and abs(r1[0]) >= abs(r2[0]):
+        r0, r1 = r1, r0
+    elif abs(r2[0]) > abs(r0[0]) and abs(r2[0]) > abs(r1[0]):
+        r0, r2 = r2, r0
+    if abs(r0[0]) <= limit:
+        raise ValueError(f"{what}: the matrix {matrix!r} is singular")
+    r1 = _subtract(r1, r1[0] / r0[0], r0)
+    r2 = _subtract(r2, r2[0] / r0[0], r0)
+    # column 1
+    if abs(r2[1]) > abs(r1[1]):
+        r1, r2 = r2, r1
+    if abs(r1[1]) <= limit:
+        raise ValueError(f"{what}: the matrix {matrix!r} is singular")
+    r2 = _subtract(r2, r2[1] / r1[1], r1)
+    if abs(r2[2]) <= limit:
+        raise ValueError(f"{what}: the matrix {matrix!r} is singular")
+    x2 = r2[3] / r2[2]
+    x1 = (r1[3] - r1[2] * x2) / r1[1]
+    x0 = (r0[3] - (r0[1] * x1 + r0[2] * x2)) / r0[0]
+    return x0, x1, x2
 
 
-def _dot(a, b) -> float:
+def _dot(a: Vector3, b: Vector3) -> float:
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 

@@ -372,7 +372,7 @@ def step(p: CletracParameters, state: TransmissionState, M_engine: float, brake_
                 + _violation(brake_right, omega_s, pieces[1], drums.omega_brake_right))
 
     tried: dict[tuple[int, int], tuple[float, tuple[float, float]]] = {}
-    pieces = pieces_of((0.0, 0.0))
+    pieces: tuple[int, int] | None = pieces_of((0.0, 0.0))
     while pieces is not None:
         increments = solve(pieces)
         outside = violation(pieces, increments)

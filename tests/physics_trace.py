@@ -1,0 +1,86 @@
+"""Print a trace of the physics as exact floats, for comparing the compiled and the interpreted code.
+
+    python tests/physics_trace.py ROOT SSP
+
+imports the project from ``ROOT`` (run it there: the checkout, where mypyc's compiled
+modules sit beside their sources, or a copy holding the sources only) and
+prints one JSON object: which physics modules were imported compiled, and a
+list of floats written with ``float.hex``.  The trace covers the force law
+(:meth:`track_fmu.track.Track.respond`), the belt step and the step
+derivatives over inputs that reach every branch (sliding, the regularised
+zone, lift-off, off the ground, no tension), and the whole vehicle's FMU
+shells stepped in-process through brake-steer, which runs the chassis, the
+Cletrac transmission and both tracks.  ``tests/test_compiled.py`` runs it on
+both and requires identical traces.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.machinery
+import json
+import sys
+from pathlib import Path
+
+PHYSICS_MODULES = ("track_fmu.load_distribution", "track_fmu.friction", "track_fmu.track", "track_fmu.drive",
+                   "vehicle_fmus.chassis", "vehicle_fmus.cletrac", "vehicle_fmus.driver")
+
+# (v_x, v_y, omega_z, G, M_pitch, v_belt): turning and sliding, straight, inside the
+# regularisation band, a pitch moment that lifts the front wheels, off the ground, reversing
+RESPONSE_INPUTS = (
+    (4.0, 0.1, 0.3, 58860.0, 5886.0, 3.9),
+    (4.0, 0.0, 0.0, 58860.0, 0.0, 3.95),
+    (0.001, 0.002, 0.001, 58860.0, -2000.0, 0.0),
+    (2.0, -0.5, -0.8, 58860.0, -70000.0, 2.5),
+    (2.0, 0.3, 0.2, 58860.0, 90000.0, -1.0),
+    (1.0, 0.1, 0.1, 0.0, 0.0, 1.0),
+    (-3.0, 0.2, 0.5, 40000.0, 1000.0, -3.1),
+)
+
+
+def _trace_force_law(trace: list[float]) -> None:
+    from track_fmu.drive import step_derivatives, step_torque_driven
+    from track_fmu.track import Track, TrackParameters
+
+    for parameters in (TrackParameters(), TrackParameters(n=2), TrackParameters(n=10, alpha=0.0),
+                       TrackParameters(n=20, mu_L=0.5, mu_T=0.8, v_s=0.05)):
+        track = Track(parameters)
+        for v_x, v_y, omega_z, load, pitch_moment, v_belt in RESPONSE_INPUTS:
+            r = track.respond(v_x, v_y, omega_z, load, pitch_moment, v_belt)
+            trace += [r.F_L, r.F_T, r.M_z, *r.wheel_loads, r.x_G, r.C_G, r.e_x, r.e_y, r.n_contact,
+                      r.end_unloading]
+            trace += track.jacobian(r.wheel_loads, v_x, v_y, omega_z, v_belt)
+            for step in (1e-4, 0.01, 0.1):
+                omega = step_torque_driven(track, v_x, v_y, omega_z, load, pitch_moment,
+                                           v_belt / (0.5 * parameters.D_drive), 2000.0, step)
+                derivatives, admittance = step_derivatives(track, r.wheel_loads, v_x, v_y, omega_z, v_belt,
+                                                           step, True)
+                trace += [omega, *derivatives, admittance]
+
+
+def _trace_vehicle(ssp: Path, trace: list[float]) -> None:
+    from vehicle_fmus.bench import InProcess
+    from vehicle_fmus.scenario import load
+    from vehicle_fmus.third_party import scenario_setup
+
+    scenario = load("brake-steer")
+    for step, steps in ((0.01, 300), (0.05, 60)):
+        start, inputs = scenario_setup(scenario, ssp, step)
+        system = InProcess(ssp, start, inputs)
+        system.run(steps, step)
+        for slave in system.slaves.values():
+            trace += slave.get_real(slave._output_refs)
+
+
+def main(root: Path, ssp: Path) -> None:
+    sys.path.insert(0, str(root))
+    suffixes = tuple(importlib.machinery.EXTENSION_SUFFIXES)
+    compiled = {name: str(importlib.import_module(name).__file__).endswith(suffixes) for name in PHYSICS_MODULES}
+    trace: list[float] = []
+    _trace_force_law(trace)
+    _trace_vehicle(ssp, trace)
+    print(json.dumps({"compiled": compiled, "trace": [float(x).hex() for x in trace]}))
+
+
+if __name__ == "__main__":
+    main(Path(sys.argv[1]).resolve(), Path(sys.argv[2]).resolve())

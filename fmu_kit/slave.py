@@ -10,7 +10,9 @@ subclass, which provides:
 - ``start_states()``: set the internal states at the end of initialisation;
 - ``compute_outputs()``: write every output from inputs and states;
 - ``advance(step)``: integrate the internal states over one step, inputs held;
-- ``STATE_ATTRIBUTES``: the names of the attributes that hold internal states.
+- ``STATE``: the NamedTuple type of the internal states, which the shell keeps
+  in ``self.state`` (one immutable value: saving it for a rollback or an FMU
+  state costs nothing, and the physics takes and returns it whole).
 
 What the base class guarantees to an FMI host:
 
@@ -41,7 +43,7 @@ import ctypes
 import json
 import math
 import sys
-from typing import Any, Dict, List
+from typing import Any, Dict, List, NamedTuple
 
 from pythonfmu import Fmi2Slave, Integer, Real
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
@@ -51,11 +53,15 @@ from .variables import INPUT, INTEGER, OUTPUT, PARAMETER, Variable
 _isfinite = math.isfinite
 
 
+class NoState(NamedTuple):
+    """The internal states of an FMU that has none."""
+
+
 class FmuSlave(Fmi2Slave):
     """Base of the project's FMU shells: values, set-rules, lazy outputs, state."""
 
     VARIABLES: tuple[Variable, ...] = ()
-    STATE_ATTRIBUTES: tuple[str, ...] = ()
+    STATE: type = NoState
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -67,6 +73,11 @@ class FmuSlave(Fmi2Slave):
         feeding = {name for v in variables for name in v.depends_on}
         self._feeds_outputs = [v.name in feeding or v.causality == PARAMETER for v in variables]
         self._output_refs = [i for i, v in enumerate(variables) if v.causality == OUTPUT]
+        first = self._output_refs[0] if self._output_refs else 0
+        contiguous = self._output_refs == list(range(first, first + len(self._output_refs)))
+        self._output_slice = slice(first, first + len(self._output_refs)) if contiguous else None
+        defaults = self.STATE._field_defaults
+        self.state = self.STATE._make(defaults.get(name, 0.0) for name in self.STATE._fields)  # 0 where none
         self.initialized = False
         self.model = None
         self._outputs_stale = True
@@ -167,15 +178,14 @@ class FmuSlave(Fmi2Slave):
             return False
         if self._outputs_stale and not self._refresh_outputs():
             return False  # the outputs at the start of the step fail: logged with the inputs
-        saved = self._internal_states()
+        saved = self.state
         try:
             self.advance(step_size)
-            failure = next((f"{name} = {getattr(self, name)!r}" for name in self.STATE_ATTRIBUTES
-                            if not _isfinite(getattr(self, name))), None)
+            failure = self._non_finite_state()
         except Exception as exc:  # never let pythonfmu turn this into fmi2Fatal
             failure = f"exception {exc!r}"
         if failure is not None:
-            self._restore_internal_states(saved)
+            self.state = saved
             self.error(f"{self.instance_name}: step from t = {current_time!r} s with h = {step_size!r} s "
                        f"failed ({failure}); the state is kept at t = {current_time!r} s")
             return False
@@ -183,10 +193,21 @@ class FmuSlave(Fmi2Slave):
         self._outputs_stale = True
         return True
 
+    def _non_finite_state(self) -> str | None:
+        """``"name = value"`` of the first internal state that is not finite (None if all are)."""
+        if _isfinite(sum(self.state)):  # a sum of finite values is finite, unless it overflows
+            return None
+        return next((f"{name} = {value!r}" for name, value in zip(self.STATE._fields, self.state)
+                     if not _isfinite(value)), None)
+
     def get_real(self, vrs):
         if self._outputs_stale:
             self._refresh_outputs()
         values = self.values
+        if vrs and vrs[-1] - vrs[0] == len(vrs) - 1:  # perhaps consecutive (a master reading every output)
+            end = vrs[0] + len(vrs)
+            if end <= len(values) and vrs == list(range(vrs[0], end)):
+                return values[vrs[0]:end]
         return [values[vr] for vr in vrs]
 
     get_integer = get_real
@@ -257,12 +278,16 @@ class FmuSlave(Fmi2Slave):
             outputs = self.compute_outputs()
         except Exception as exc:  # never let pythonfmu turn this into fmi2Fatal
             return None, f"computing the outputs failed: {exc!r}"
-        for vr, value in zip(self._output_refs, outputs):
-            if not _isfinite(value):
-                return None, f"output {self.VARIABLES[vr].name} = {value!r} is not finite"
+        if not _isfinite(sum(outputs)):  # a sum of finite values is finite, unless it overflows
+            for vr, value in zip(self._output_refs, outputs):
+                if not _isfinite(value):
+                    return None, f"output {self.VARIABLES[vr].name} = {value!r} is not finite"
         return outputs, None
 
     def _store_outputs(self, outputs) -> None:
+        if self._output_slice is not None:
+            self.values[self._output_slice] = outputs
+            return
         store = self.values
         for vr, value in zip(self._output_refs, outputs):
             store[vr] = value
@@ -271,27 +296,20 @@ class FmuSlave(Fmi2Slave):
         """The inputs and internal states, named with their values, for an error message."""
         inputs = ", ".join(f"{v.name} = {self.values[i]!r}" for i, v in enumerate(self.VARIABLES)
                            if v.causality == INPUT)
-        states = ", ".join(f"{name} = {getattr(self, name)!r}" for name in self.STATE_ATTRIBUTES)
+        states = ", ".join(f"{name} = {value!r}" for name, value in zip(self.STATE._fields, self.state))
         text = f"the inputs {inputs}" + (f" and the internal states {states}" if states else "")
         if self._last_step is not None:
             text += f", after the step from t = {self._last_step[0]!r} s with h = {self._last_step[1]!r} s"
         return text
 
     # ---- FMU state -----------------------------------------------------------
-    def _internal_states(self) -> Dict[str, Any]:
-        return {name: getattr(self, name) for name in self.STATE_ATTRIBUTES}
-
-    def _restore_internal_states(self, states: Dict[str, Any]) -> None:
-        for name, value in states.items():
-            setattr(self, name, value)
-
     def _state_tag(self) -> str:
         """Which FMU a state belongs to: the model and its number of variables."""
         return f"{type(self).__name__}/{len(self.VARIABLES)}"
 
     def _get_fmu_state(self) -> Dict[str, Any]:
         return {"fmu": self._state_tag(), "values": list(self.values), "initialized": self.initialized,
-                "states": self._internal_states()}
+                "states": self.state._asdict()}
 
     def _state_problem(self, state) -> str | None:
         """Why ``state`` is not a state of this FMU (None if it is one)."""
@@ -308,7 +326,7 @@ class FmuSlave(Fmi2Slave):
             number = type(value) is int or (v.type != INTEGER and type(value) is float and _isfinite(value))
             if not number:
                 return f"{v.name} = {value!r} is not a finite {v.type}"
-        if not isinstance(states, dict) or set(states) != set(self.STATE_ATTRIBUTES):
+        if not isinstance(states, dict) or set(states) != set(self.STATE._fields):
             return "its internal states do not match this FMU's"
         for name, value in states.items():
             if type(value) not in (int, float) or not _isfinite(value):
@@ -335,7 +353,7 @@ class FmuSlave(Fmi2Slave):
         if problem is not None:
             self.error(f"{self.instance_name}: fmi2SetFMUstate refused: {problem}; the instance is unchanged")
             return
-        old = (self.values, self.initialized, self._internal_states())
+        old = (self.values, self.initialized, self.state)
         values = list(state["values"])
         if any(values[vr] != self.values[vr] for vr, is_parameter in enumerate(self._parameter)
                if is_parameter):
@@ -347,10 +365,10 @@ class FmuSlave(Fmi2Slave):
             self.values, self.initialized = old[0], old[1]
             self.model = None
             self._ensure_model()
-            self._restore_internal_states(old[2])
+            self.state = old[2]
             self.error(f"{self.instance_name}: fmi2SetFMUstate refused: {problems[0]}; the instance is unchanged")
             return
-        self._restore_internal_states(state["states"])
+        self.state = self.STATE(**state["states"])
         self._last_step = None
         self._outputs_stale = True
 

@@ -121,7 +121,11 @@ def step_derivatives(
     radius_sq = 0.25 * p.D_drive * p.D_drive
     admittance = 1.0 / (p.J_drive / step - radius_sq * damping.dFL_dvx)
     gain = radius_sq * admittance
-    row_L = (damping.dFL_dvx, damping.dFL_dvy, damping.dFL_dwz)
-    columns_x = (damping.dFL_dvx, damping.dFT_dvx, damping.dMz_dvx)
-    effective = [damping[3 * i + j] + columns_x[i] * gain * row_L[j] for i in range(3) for j in range(3)]
-    return ForceJacobian(*effective), admittance
+    d = damping
+    row_L = (d.dFL_dvx, d.dFL_dvy, d.dFL_dwz)
+    k_L, k_T, k_M = d.dFL_dvx * gain, d.dFT_dvx * gain, d.dMz_dvx * gain  # (dF_i/dv_x) r^2 / (J/h + r^2 k)
+    return ForceJacobian(
+        d.dFL_dvx + k_L * row_L[0], d.dFL_dvy + k_L * row_L[1], d.dFL_dwz + k_L * row_L[2],
+        d.dFT_dvx + k_T * row_L[0], d.dFT_dvy + k_T * row_L[1], d.dFT_dwz + k_T * row_L[2],
+        d.dMz_dvx + k_M * row_L[0], d.dMz_dvy + k_M * row_L[1], d.dMz_dwz + k_M * row_L[2],
+    ), admittance

@@ -187,5 +187,14 @@ class Track:
         return TrackResponse(
             forces[0], forces[1], forces[2], tuple(loads), x_load,
             load_centre_parameter(x_load, self.parameters.L), e_x, e_y,
-            sum(1 for g in loads if g > 0.0), dG,
+            _in_contact(loads), dG,
         )
+
+
+def _in_contact(loads) -> int:
+    """How many wheels carry load."""
+    count = 0
+    for g in loads:
+        if g > 0.0:
+            count += 1
+    return count

@@ -26,6 +26,7 @@ for q = 1..20 (front to rear); wheels beyond ``n`` report 0.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 from fmu_kit.slave import FmuSlave
 from fmu_kit.variables import INPUT, INTEGER, OUTPUT, PARAMETER, Variable
@@ -114,20 +115,29 @@ VARIABLES = (
 )
 
 
+class BeltStep(NamedTuple):
+    """The internal states: the belt's step from the last communication point (torque-driven)."""
+
+    omega_step_start: float = 0.0
+    """Sprocket speed at the last communication point [rad/s]."""
+    tau_held: float = 0.0
+    """Drive torque held over the step since then [N m]."""
+    derivative_step: float = 0.0
+    """Length of that step, or jacobian_step before the first doStep [s]."""
+    stepped: int = 0
+    """1 once a doStep was taken (before it, the belt speed is the start value)."""
+
+
 class TrackModuleSlave(FmuSlave):
     """FMI shell of the track module (see the module docstring)."""
 
     VARIABLES = VARIABLES
-    STATE_ATTRIBUTES = ("omega_step_start", "tau_held", "derivative_step", "stepped")
+    STATE = BeltStep
     description = "Track module for tracked-vehicle steering on hard ground (Thuvesen 1997)"
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=1e-3)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.omega_step_start = 0.0
-        self.tau_held = 0.0
-        self.derivative_step = 0.0
-        self.stepped = 0
         vr = self.vr
         self._inputs = tuple(vr[name] for name in ("v_x", "v_y", "omega_z", "G", "M_pitch"))
         self._tau_drive = vr["tau_drive"]
@@ -158,10 +168,7 @@ class TrackModuleSlave(FmuSlave):
         return []
 
     def start_states(self):
-        self.omega_step_start = self.value("v_belt_start") / self.radius
-        self.tau_held = 0.0
-        self.derivative_step = self.value("jacobian_step")
-        self.stepped = 0
+        self.state = BeltStep(self.value("v_belt_start") / self.radius, 0.0, self.value("jacobian_step"), 0)
 
     def _belt_speed(self, v_x, v_y, omega_z, load, pitch_moment) -> tuple[float, float]:
         """Belt speed at this communication point, for the inputs set now, and the end unloading it implies.
@@ -176,12 +183,13 @@ class TrackModuleSlave(FmuSlave):
         """
         if self.drive_mode == DRIVE_VELOCITY:
             return self.values[self._v_belt_cmd], 0.0
-        if not self.stepped:
-            return self.omega_step_start * self.radius, 0.0
+        s = self.state
+        if not s.stepped:
+            return s.omega_step_start * self.radius, 0.0
         p = self.model.parameters
         omega = step_torque_driven(self.model, v_x, v_y, omega_z, load, pitch_moment,
-                                   self.omega_step_start, self.tau_held, self.derivative_step)
-        force = (self.tau_held - p.J_drive * (omega - self.omega_step_start) / self.derivative_step) / self.radius
+                                   s.omega_step_start, s.tau_held, s.derivative_step)
+        force = (s.tau_held - p.J_drive * (omega - s.omega_step_start) / s.derivative_step) / self.radius
         return omega * self.radius, abs(force) * self.model.sin_alpha
 
     def compute_outputs(self):
@@ -190,7 +198,7 @@ class TrackModuleSlave(FmuSlave):
         v_belt, unloading = self._belt_speed(*inputs)
         r = self.model.respond(*inputs, v_belt, unloading)
         derivatives, sprocket_admittance = step_derivatives(
-            self.model, r.wheel_loads, inputs[0], inputs[1], inputs[2], v_belt, self.derivative_step,
+            self.model, r.wheel_loads, inputs[0], inputs[1], inputs[2], v_belt, self.state.derivative_step,
             self.drive_mode == DRIVE_TORQUE)
         wheel_loads = r.wheel_loads + (0.0,) * (MAX_WHEELS - len(r.wheel_loads))
         return (r.F_L, r.F_T, r.M_z, r.x_G, r.C_G, v_belt / self.radius, v_belt,
@@ -199,7 +207,4 @@ class TrackModuleSlave(FmuSlave):
 
     def advance(self, step):
         """Start a new step: the belt speed now is its start, the drive torque now is held over it."""
-        self.omega_step_start = self.current("omega_drive")
-        self.tau_held = self.values[self._tau_drive]
-        self.derivative_step = step
-        self.stepped = 1
+        self.state = BeltStep(self.current("omega_drive"), self.values[self._tau_drive], step, 1)

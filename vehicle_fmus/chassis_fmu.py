@@ -113,14 +113,12 @@ class ChassisSlave(FmuSlave):
     """FMI shell of the chassis (see the module docstring)."""
 
     VARIABLES = VARIABLES
-    STATE_ATTRIBUTES = ChassisState._fields
+    STATE = ChassisState
     description = "Rigid-body chassis of a tracked vehicle on two track modules (Thuvesen 1997, Fig. 5.1)"
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=1e-3)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        for name in ChassisState._fields:
-            setattr(self, name, 0.0)
         vr = self.vr
         names = TrackForces._fields
         self._track_forces = tuple(tuple(vr[f"{name}_{side}"] for name in names) for side in SIDES)
@@ -136,18 +134,10 @@ class ChassisSlave(FmuSlave):
         return []
 
     def start_states(self):
-        start = self.model.initial_state(**{state: self.value(name) for name, state, _, _ in START_STATE})
-        self._store(start)
-
-    def _state(self) -> ChassisState:
-        return ChassisState(*(getattr(self, name) for name in ChassisState._fields))
-
-    def _store(self, state: ChassisState) -> None:
-        for name, value in zip(ChassisState._fields, state):
-            setattr(self, name, value)
+        self.state = self.model.initial_state(**{state: self.value(name) for name, state, _, _ in START_STATE})
 
     def compute_outputs(self):
-        s = self._state()
+        s = self.state
         tracks = self.model.track_inputs(s)
         return (tracks[0] + tracks[1]
                 + (s.X, s.Y, s.psi, s.u, s.v, s.r, s.a_x, s.a_y, math.hypot(s.u, s.v),
@@ -156,4 +146,4 @@ class ChassisSlave(FmuSlave):
     def advance(self, step):
         values = self.values
         forces = [TrackForces(*(values[vr] for vr in refs)) for refs in self._track_forces]
-        self._store(self.model.step(self._state(), forces, step))
+        self.state = self.model.step(self.state, forces, step)

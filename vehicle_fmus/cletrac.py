@@ -446,22 +446,40 @@ def _step(p: CletracParameters, s: DriveLine, u: Inputs, h: float) -> StepResult
                 Sprocket(u.omega_drive_right, u.domega_drive_dtau_drive_right, s.tau_held_right), h)
 
 
-def coupled_torques(p: CletracParameters, s: DriveLine, u: Inputs) -> tuple[float, float]:
-    """The torques ``(tau_L, tau_R)`` the sprockets hold over the coming step (module docstring)."""
-    if s.last_step > 0.0:
-        result = _step(p, s, u, s.last_step)
+def coupled_step(p: CletracParameters, s: DriveLine, u: Inputs) -> StepResult | None:
+    """The solve at the communication point that gives the torques of the coming step (module docstring).
+
+    It is the step over the last step's size with the inputs set now; None
+    before the first step.
+    """
+    return _step(p, s, u, s.last_step) if s.last_step > 0.0 else None
+
+
+def coupled_torques(p: CletracParameters, s: DriveLine, u: Inputs,
+                    solved: StepResult | None = None) -> tuple[float, float]:
+    """The torques ``(tau_L, tau_R)`` the sprockets hold over the coming step (module docstring).
+
+    ``solved`` is :func:`coupled_step` for the same ``p, s, u`` if already made.
+    """
+    result = solved if solved is not None else coupled_step(p, s, u)
+    if result is not None:
         return result.tau_left, result.tau_right
     now = speeds(p.U_p, s.omega_c, s.delta)
     return (shaft_torque(p, s.twist_left, now.omega_shaft_left, u.omega_drive_left),
             shaft_torque(p, s.twist_right, now.omega_shaft_right, u.omega_drive_right))
 
 
-def advance(p: CletracParameters, s: DriveLine, u: Inputs, h: float) -> DriveLine:
-    """The drive line after a communication step of length ``h`` with the inputs ``u`` held."""
+def advance(p: CletracParameters, s: DriveLine, u: Inputs, h: float,
+            solved: StepResult | None = None) -> DriveLine:
+    """The drive line after a communication step of length ``h`` with the inputs ``u`` held.
+
+    ``solved`` is :func:`coupled_step` for the same ``p, s, u`` if already made
+    (at the communication point): at a fixed step it is the step's own solve.
+    """
     if s.last_step == h:  # a fixed step: the step's solve is the one that gave the held torques
-        result = _step(p, s, u, h)
+        result = solved if solved is not None else _step(p, s, u, h)
         return DriveLine(*result.state, result.tau_left, result.tau_right, h)
-    held = coupled_torques(p, s, u)
+    held = coupled_torques(p, s, u, solved)
     if s.last_step == 0.0:
         s = s._replace(tau_held_left=held[0], tau_held_right=held[1])
     end = _step(p, s, u, h).state

@@ -43,8 +43,8 @@ from fmu_kit.slave import FmuSlave
 from fmu_kit.variables import INPUT, OUTPUT, PARAMETER, Variable
 from pythonfmu import DefaultExperiment
 
-from .cletrac import (CletracParameters, DriveLine, Inputs, advance, brake_torque, coupled_torques, speeds,
-                      start)
+from .cletrac import (CletracParameters, DriveLine, Inputs, advance, brake_torque, coupled_step, coupled_torques,
+                      speeds, start)
 
 _defaults = CletracParameters()
 
@@ -104,23 +104,17 @@ class CletracTransmissionSlave(FmuSlave):
     """FMI shell of the Cletrac transmission (see the module docstring)."""
 
     VARIABLES = VARIABLES
-    STATE_ATTRIBUTES = DriveLine._fields
+    STATE = DriveLine
     description = ("Cletrac controlled differential with steering brakes and drive shafts "
                    "(Thuvesen 1997, Appendix A)")
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=1e-3)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self._set_drive_line(start(0.0))
+        self.state = start(0.0)
+        self._solved = (None, None, None)  # (state, inputs, coupled_step) of the last communication point
         self._inputs = tuple(self.vr[name] for name in INPUT_NAMES)
         self._non_negative = {self.vr[name] for name in NON_NEGATIVE_INPUTS}
-
-    def _set_drive_line(self, drive_line: DriveLine) -> None:
-        for name, value in zip(DriveLine._fields, drive_line):
-            setattr(self, name, value)
-
-    def _drive_line(self) -> DriveLine:
-        return DriveLine(*(getattr(self, name) for name in DriveLine._fields))
 
     def _input_values(self) -> Inputs:
         return Inputs(*(self.values[i] for i in self._inputs))
@@ -148,16 +142,21 @@ class CletracTransmissionSlave(FmuSlave):
         return problems
 
     def start_states(self):
-        self._set_drive_line(start(self.value("omega_carrier_start")))
+        self.state = start(self.value("omega_carrier_start"))
 
     def compute_outputs(self):
-        p, u = self.model, self._input_values()
-        now = speeds(p.U_p, self.omega_c, self.delta)
-        tau_left, tau_right = coupled_torques(p, self._drive_line(), u)
-        return (tau_left, tau_right, self.omega_c, now.omega_brake_left, now.omega_brake_right,
+        p, u, s = self.model, self._input_values(), self.state
+        now = speeds(p.U_p, s.omega_c, s.delta)
+        solved = coupled_step(p, s, u)
+        self._solved = (s, u, solved)
+        tau_left, tau_right = coupled_torques(p, s, u, solved)
+        return (tau_left, tau_right, s.omega_c, now.omega_brake_left, now.omega_brake_right,
                 now.omega_shaft_left, now.omega_shaft_right,
                 -brake_torque(u.M_brake_left, now.omega_brake_left, p.omega_brake_s),
                 -brake_torque(u.M_brake_right, now.omega_brake_right, p.omega_brake_s))
 
     def advance(self, step_size):
-        self._set_drive_line(advance(self.model, self._drive_line(), self._input_values(), step_size))
+        s, u = self.state, self._input_values()
+        known_state, known_inputs, solved = self._solved
+        reusable = solved if known_state is s and known_inputs == u else None  # the same solve: made once
+        self.state = advance(self.model, s, u, step_size, reusable)

@@ -7,6 +7,8 @@ proportional part); the integrator is the FMU's state.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 from fmu_kit.slave import FmuSlave
 from fmu_kit.variables import INPUT, OUTPUT, PARAMETER, Variable
 from pythonfmu import DefaultExperiment
@@ -28,17 +30,23 @@ VARIABLES = (
 )
 
 
+class ControllerState(NamedTuple):
+    """The controller's internal state."""
+
+    integral: float = 0.0
+    """Integral of the speed error [m]."""
+
+
 class DriverSlave(FmuSlave):
     """FMI shell of the speed controller."""
 
     VARIABLES = VARIABLES
-    STATE_ATTRIBUTES = ("integral",)
+    STATE = ControllerState
     description = "Driver: PI engine-torque controller on the forward speed"
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=1e-2)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.integral = 0.0
         self._speed = self.vr["speed"]
 
     def build_model(self):
@@ -49,11 +57,11 @@ class DriverSlave(FmuSlave):
         return problems
 
     def start_states(self):
-        self.integral = 0.0
+        self.state = ControllerState()
 
     def compute_outputs(self):
         speed = self.values[self._speed]
-        return (engine_torque(self.model, speed, self.integral), self.model.v_ref - speed)
+        return (engine_torque(self.model, speed, self.state.integral), self.model.v_ref - speed)
 
     def advance(self, step):
-        self.integral = integrate(self.model, self.values[self._speed], self.integral, step)
+        self.state = ControllerState(integrate(self.model, self.values[self._speed], self.state.integral, step))

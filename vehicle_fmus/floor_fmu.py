@@ -8,6 +8,8 @@ last step (a one-step delay), so a ring of them has no algebraic loop.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 from fmu_kit.slave import FmuSlave
 from fmu_kit.variables import INPUT, OUTPUT, Variable
 from pythonfmu import DefaultExperiment
@@ -18,18 +20,27 @@ VARIABLES = tuple(Variable(f"u{k}", INPUT, f"Input {k}", "1") for k in range(1, 
     Variable(f"y{k}", OUTPUT, f"Input {k} at the start of the last step", "1") for k in range(1, SIGNALS + 1))
 
 
+class Held(NamedTuple):
+    """The inputs at the start of the last step."""
+
+    held1: float = 0.0
+    held2: float = 0.0
+    held3: float = 0.0
+    held4: float = 0.0
+    held5: float = 0.0
+    held6: float = 0.0
+
+
 class FloorSlave(FmuSlave):
     """Outputs = inputs one step late."""
 
     VARIABLES = VARIABLES
-    STATE_ATTRIBUTES = tuple(f"held{k}" for k in range(1, SIGNALS + 1))
+    STATE = Held
     description = "Trivial FMU (six inputs, six outputs) for the FMI-floor benchmark"
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=1e-2)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        for name in self.STATE_ATTRIBUTES:
-            setattr(self, name, 0.0)
         self._inputs = tuple(self.vr[f"u{k}"] for k in range(1, SIGNALS + 1))
 
     def build_model(self):
@@ -40,8 +51,8 @@ class FloorSlave(FmuSlave):
         pass
 
     def compute_outputs(self):
-        return tuple(getattr(self, name) for name in self.STATE_ATTRIBUTES)
+        return self.state
 
     def advance(self, step):
-        for name, vr in zip(self.STATE_ATTRIBUTES, self._inputs):
-            setattr(self, name, self.values[vr])
+        values = self.values
+        self.state = Held(*(values[vr] for vr in self._inputs))

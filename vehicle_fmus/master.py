@@ -7,7 +7,9 @@ source output depends directly on some input (ModelStructure/Outputs
 input.  Connections are sorted into levels this way and, within a level,
 grouped by (source, target) instance, so each communication point costs one
 ``fmi2GetReal`` and one ``fmi2SetReal`` per group, on value-reference and value
-arrays built once (no per-call conversion by fmpy's convenience wrappers).
+arrays built once.  The stepping loop calls the FMI functions that fmpy loaded
+directly and checks their status itself (fmpy's wrappers add a Python call
+per FMI call).
 
 Stability over communication steps from 1e-4 s to 0.1 s does not come from the
 master: the FMUs exchange their stiff signals with their step derivatives and
@@ -63,6 +65,15 @@ class Result(NamedTuple):
         return path
 
 
+_WARNING = 1
+"""fmi2Warning: a status above it is a failed call."""
+
+
+def _function(instance: FmuInstance, name: str):
+    """The FMI function ``name`` of the instance's library, as fmpy loaded it (argument types set)."""
+    return instance.slave._functions[name]
+
+
 class _Transfer:
     """Copy a group of Real outputs of one instance to inputs of another."""
 
@@ -74,14 +85,15 @@ class _Transfer:
         self.source_refs = (ctypes.c_uint * n)(*source._refs(outputs, "Real"))
         self.target_refs = (ctypes.c_uint * n)(*target._refs(inputs, "Real"))
         self.values = (ctypes.c_double * n)()
+        self._get, self._set = _function(source, "fmi2GetReal"), _function(target, "fmi2SetReal")
 
-    def get(self):
-        s = self.source.slave
-        s.fmi2GetReal(s.component, self.source_refs, self.count, self.values)
+    def get(self) -> int:
+        """fmi2GetReal of the outputs; returns its status."""
+        return self._get(self.source.slave.component, self.source_refs, self.count, self.values)
 
-    def set(self):
-        t = self.target.slave
-        t.fmi2SetReal(t.component, self.target_refs, self.count, self.values)
+    def set(self) -> int:
+        """fmi2SetReal of the inputs; returns its status."""
+        return self._set(self.target.slave.component, self.target_refs, self.count, self.values)
 
 
 
@@ -98,16 +110,22 @@ class _Recorder:
             *instance._refs(self.integer_names, "Integer"))
         self.reals = (ctypes.c_double * len(self.real_names))()
         self.integers = (ctypes.c_int * len(self.integer_names))()
+        self._get_real, self._get_integer = _function(instance, "fmi2GetReal"), _function(instance, "fmi2GetInteger")
 
     def columns(self) -> list[str]:
         return [f"{self.instance.name}.{n}" for n in self.real_names + self.integer_names]
 
     def read(self) -> list[float]:
-        s = self.instance.slave
+        """Every output, Integers as floats."""
+        component = self.instance.slave.component
         if self.real_names:
-            s.fmi2GetReal(s.component, self.real_refs, len(self.real_names), self.reals)
+            status = self._get_real(component, self.real_refs, len(self.real_names), self.reals)
+            if status > _WARNING:
+                raise FMICallException("fmi2GetReal", status)
         if self.integer_names:
-            s.fmi2GetInteger(s.component, self.integer_refs, len(self.integer_names), self.integers)
+            status = self._get_integer(component, self.integer_refs, len(self.integer_names), self.integers)
+            if status > _WARNING:
+                raise FMICallException("fmi2GetInteger", status)
         return list(self.reals) + [float(i) for i in self.integers]
 
 
@@ -245,8 +263,14 @@ class Master:
                        lambda: s.fmi2SetReal(s.component, refs, 1, value))
         for level in self._levels:
             for transfer in level:
-                self._call(transfer.source, "fmi2GetReal", transfer.wires, time, transfer.get)
-                self._call(transfer.target, "fmi2SetReal", transfer.wires, time, transfer.set)
+                status = transfer.get()
+                if status > _WARNING:
+                    raise self._failure(transfer.source, "fmi2GetReal", transfer.wires, time,
+                                        FMICallException("fmi2GetReal", status))
+                status = transfer.set()
+                if status > _WARNING:
+                    raise self._failure(transfer.target, "fmi2SetReal", transfer.wires, time,
+                                        FMICallException("fmi2SetReal", status))
 
     def _record(self, time: float) -> list[float]:
         row = [time]
@@ -268,15 +292,16 @@ class Master:
         try:
             for instance in self.instances.values():
                 self._call(instance, "initialisation", [], time, lambda i=instance: i.initialize(start_time))
+            stepping = [(instance, _function(instance, "fmi2DoStep")) for instance in self.instances.values()]
             for k in range(steps):
                 time = start_time + k * step
                 self._exchange(time)
                 if k % every == 0:
                     rows.append(self._record(time))
-                for instance in self.instances.values():
-                    s = instance.slave
-                    self._call(instance, "fmi2DoStep", [], time,
-                               lambda: s.fmi2DoStep(s.component, time, step, 1))
+                for instance, do_step in stepping:
+                    status = do_step(instance.slave.component, time, step, 1)
+                    if status > _WARNING:
+                        raise self._failure(instance, "fmi2DoStep", [], time, FMICallException("fmi2DoStep", status))
                 if progress is not None:
                     progress((k + 1) / steps)
             time = start_time + steps * step

@@ -15,6 +15,7 @@ three ways (parameter ``fail_mode``):
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 from fmu_kit.slave import FmuSlave
 from fmu_kit.variables import INPUT, INTEGER, OUTPUT, PARAMETER, Variable
@@ -30,17 +31,17 @@ VARIABLES = (
 )
 
 
+class FaultState(NamedTuple):
+    time: float = 0.0
+    integral: float = 0.0
+    poisoned: int = 0
+
+
 class FaultInjectorSlave(FmuSlave):
     VARIABLES = VARIABLES
-    STATE_ATTRIBUTES = ("time", "integral", "poisoned")
+    STATE = FaultState
     description = "Test double that fails at fail_time"
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=0.01)
-
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        self.time = 0.0
-        self.integral = 0.0
-        self.poisoned = 0
 
     def build_model(self):
         problems = []
@@ -51,22 +52,21 @@ class FaultInjectorSlave(FmuSlave):
         return problems
 
     def start_states(self):
-        self.time = 0.0
-        self.integral = 0.0
-        self.poisoned = 0
+        self.state = FaultState()
 
     def compute_outputs(self):
-        return (self.time, math.inf if self.poisoned else self.integral)
+        s = self.state
+        return (s.time, math.inf if s.poisoned else s.integral)
 
     def advance(self, step):
-        if self.time >= self.value("fail_time") - 1e-9:
+        s = self.state
+        if s.time >= self.value("fail_time") - 1e-9:
             mode = self.value("fail_mode")
             if mode == 0:
-                raise RuntimeError(f"injected fault at t = {self.time:.6g} s (fail_time = "
+                raise RuntimeError(f"injected fault at t = {s.time:.6g} s (fail_time = "
                                    f"{self.value('fail_time')!r} s)")
             if mode == 1:
-                self.integral = math.nan
+                self.state = s._replace(integral=math.nan)
                 return
-            self.poisoned = 1
-        self.integral += self.value("u") * step
-        self.time += step
+            s = s._replace(poisoned=1)
+        self.state = s._replace(integral=s.integral + self.value("u") * step, time=s.time + step)

@@ -72,6 +72,8 @@ class FmuSlave(Fmi2Slave):
         self._input = [v.causality == INPUT for v in variables]
         feeding = {name for v in variables for name in v.depends_on}
         self._feeds_outputs = [v.name in feeding or v.causality == PARAMETER for v in variables]
+        self._real_inputs = {i for i, v in enumerate(variables) if v.causality == INPUT and v.type != INTEGER}
+        self._feeding_inputs = {i for i in self._real_inputs if self._feeds_outputs[i]}
         self._output_refs = [i for i, v in enumerate(variables) if v.causality == OUTPUT]
         first = self._output_refs[0] if self._output_refs else 0
         contiguous = self._output_refs == list(range(first, first + len(self._output_refs)))
@@ -219,8 +221,14 @@ class FmuSlave(Fmi2Slave):
 
     def set_values(self, vrs, values) -> None:
         """Store input and parameter values; refuse what FMI or the physics forbids."""
-        variables = self.VARIABLES
         store = self.values
+        if self._real_inputs.issuperset(vrs) and _isfinite(sum(values)):  # the usual case, checked at once
+            for vr, value in zip(vrs, values):
+                store[vr] = value
+            if not self._outputs_stale and not self._feeding_inputs.isdisjoint(vrs):
+                self._outputs_stale = True  # an input without direct feedthrough changes no output
+            return
+        variables = self.VARIABLES
         for vr, value in zip(vrs, values):
             if self._input[vr]:
                 pass

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from vehicle_fmus.bench import InProcess, floor_system
+from vehicle_fmus.bench import InProcess, floor_system, hollow_system
 from vehicle_fmus.master import Master
 from vehicle_fmus.scenario import load, run_scenario
 from vehicle_fmus.third_party import scenario_setup
@@ -27,3 +27,14 @@ def test_the_floor_system_runs_four_trivial_fmus_in_a_ring(tmp_path):
     with Master(ssp, start_values={"floor0.u1": 1.0}) as master:
         result = master.run(0.05, 0.01)
     assert len(master.columns) == 1 + 4 * 6 and np.all(np.isfinite(result.rows))
+
+
+def test_the_hollow_vehicle_has_the_vehicle_s_interface_and_no_physics(built_fmus, tmp_path):
+    hollow_ssp = hollow_system(tmp_path)
+    scenario, step = load("brake-steer"), 0.01
+    hollow = run_scenario(scenario, hollow_ssp, step=step, stop_time=0.1)
+    real = run_scenario(scenario, built_fmus["TrackedVehicle"], step=step, stop_time=0.1)
+    assert hollow.columns == real.columns  # every output of every instance, in the same order
+    outputs = [k for k, name in enumerate(hollow.columns) if name != "time"]
+    assert np.all(hollow.rows[:, outputs] == 0.0)
+    assert np.any(real.rows[:, outputs] != 0.0)

@@ -9,6 +9,9 @@ since shared machines are noisy):
 - the FMI floor: four trivial FMUs (:mod:`vehicle_fmus.floor_fmu`, six inputs
   and six outputs each, built the same way) in a ring, driven by the same
   master, in microseconds per system step;
+- the vehicle's FMI exchange alone: the hollow FMUs of
+  :mod:`vehicle_fmus.floor_fmu` (the vehicle's variables, no physics) wired
+  and driven as the vehicle, the least the vehicle's exchange can cost;
 - the vehicle system (``TrackedVehicle.ssp``, brake-steer), microseconds per
   step, and its ratio to the floor;
 - the force law alone (:meth:`track_fmu.track.Track.respond`) at n = 5 and 10;
@@ -23,6 +26,9 @@ since shared machines are noisy):
 - scaling: the cost per step against the number of road wheels n and the wall
   time against the simulated time.
 
+The per-step figures of the floor, the hollow and the real vehicle, the
+in-process shells, libcosim and ecos are measured together, taking turns in
+every repeat (a machine that slows down for a while slows all alike).
 Per-step figures come from the difference of two run lengths, so the set-up
 (extraction, instantiation, initialisation) does not count in them.
 """
@@ -34,6 +40,7 @@ import statistics
 import sys
 import tempfile
 import time
+from collections import defaultdict
 from dataclasses import replace
 from pathlib import Path
 
@@ -57,9 +64,26 @@ def _median_time(action, repeats: int) -> float:
     return statistics.median(times)
 
 
+def per_step_together(runs: dict, short: int, long: int, repeats: int) -> dict[str, float]:
+    """Seconds per step of each ``runs[name](steps)``, from the difference of two lengths (set-up excluded).
+
+    The runs take turns within every repeat, so a machine that slows down for
+    a while slows them all alike and their ratios stay meaningful.
+    """
+    times = {name: ([], []) for name in runs}
+    for _ in range(repeats):
+        for name, run in runs.items():
+            for steps, store in zip((short, long), times[name]):
+                started = time.perf_counter()
+                run(steps)
+                store.append(time.perf_counter() - started)
+    return {name: (statistics.median(long_runs) - statistics.median(short_runs)) / (long - short)
+            for name, (short_runs, long_runs) in times.items()}
+
+
 def per_step(run, short: int, long: int, repeats: int) -> float:
     """Seconds per step of ``run(steps)``, from the difference of two lengths (set-up excluded)."""
-    return (_median_time(lambda: run(long), repeats) - _median_time(lambda: run(short), repeats)) / (long - short)
+    return per_step_together({"run": run}, short, long, repeats)["run"]
 
 
 def floor_system(work: Path) -> Path:
@@ -76,6 +100,18 @@ def floor_system(work: Path) -> Path:
                      System({name: "BenchFloor" for name in names}, wiring))
 
 
+def hollow_system(work: Path) -> Path:
+    """The vehicle system (``TrackedVehicle``) of the hollow FMUs of :mod:`vehicle_fmus.floor_fmu`, in ``work``."""
+    from fmu_kit.packaging import build_fmu
+
+    root = Path(__file__).resolve().parents[1]
+    packages = [root / "vehicle_fmus", root / "track_fmu", root / "fmu_kit"]
+    fmus = {identifier: build_fmu(f"vehicle_fmus.floor_fmu:Hollow{identifier}", f"Hollow{identifier}", packages,
+                                  work)
+            for identifier in ("TrackModule", "Chassis", "CletracTransmission")}
+    return write_ssp(work / "HollowVehicle.ssp", fmus, "TrackedVehicle")
+
+
 def _scenario_run(ssp: Path, scenario: Scenario, step: float):
     return lambda steps: run_scenario(scenario, ssp, step=step, stop_time=steps * step)
 
@@ -88,7 +124,12 @@ def _floor_run(ssp: Path, step: float):
 
 
 class InProcess:
-    """The FMU shells of an SSP system as Python objects, stepped without FMI, in the master's order."""
+    """The FMU shells of an SSP system as Python objects, stepped without FMI, in the master's order.
+
+    Each level's connections are grouped by (source, target), one get and one
+    set per group, as the master groups its FMI calls; every output is read
+    once per communication point (the master's record).
+    """
 
     def __init__(self, ssp: Path, start_values: dict, inputs: dict):
         sys.path.insert(0, str(Path.cwd()))
@@ -102,9 +143,14 @@ class InProcess:
             self.slaves[name] = getattr(__import__(module, fromlist=[cls]), cls)(instance_name=name)
         feedthrough = {name: {v.name: set(v.depends_on) for v in slave.VARIABLES}
                        for name, slave in self.slaves.items()}
-        self.levels = [[(self.slaves[c.source], self.slaves[c.source].vr[c.output],
-                         self.slaves[c.target], self.slaves[c.target].vr[c.input]) for c in level]
-                       for level in exchange_levels(system.connections, feedthrough)]
+        self.levels = []
+        for level in exchange_levels(system.connections, feedthrough):
+            groups = defaultdict(list)
+            for c in level:
+                groups[(c.source, c.target)].append(c)
+            self.levels.append([(self.slaves[s], [self.slaves[s].vr[c.output] for c in group],
+                                 self.slaves[t], [self.slaves[t].vr[c.input] for c in group])
+                                for (s, t), group in groups.items()])
         for key, value in start_values.items():
             instance, _, variable = key.partition(".")
             slave = self.slaves[instance]
@@ -121,8 +167,8 @@ class InProcess:
             for slave, vr, function in self.inputs:
                 slave.set_values([vr], [function(t)])
             for level in self.levels:
-                for source, output, target, input_ in level:
-                    target.set_values([input_], source.get_real([output]))
+                for source, outputs, target, inputs_ in level:
+                    target.set_values(inputs_, source.get_real(outputs))
             for slave in self.slaves.values():
                 slave.get_real(slave._output_refs)  # what the master records
                 slave.do_step(t, step)
@@ -176,21 +222,29 @@ def main(argv=None) -> int:
     step = 0.01
     scenario = load("brake-steer")
     print(f"benchmark of the co-simulation, {time.strftime('%Y-%m-%d %H:%M')}, medians of {repeats} repeats")
+    start, inputs = scenario_setup(scenario, ssp, step)
     with tempfile.TemporaryDirectory(prefix="bench_") as work:
-        floor = per_step(_floor_run(floor_system(Path(work)), step), 50, 550, repeats)
-    system = per_step(_scenario_run(ssp, scenario, step), 50, 550, repeats)
-    in_process = per_step(_in_process_run(ssp, scenario, step), 50, 550, repeats)
+        runs = {
+            "floor": _floor_run(floor_system(Path(work)), step),
+            "hollow": _scenario_run(hollow_system(Path(work)), scenario, step),
+            "system": _scenario_run(ssp, scenario, step),
+            "in-process": _in_process_run(ssp, scenario, step),
+            "libcosim": lambda steps: run_libcosim(ssp, start, inputs, steps * step, step),
+            "ecos": lambda steps: run_ecos(ssp, start, inputs, steps * step, step),
+        }
+        measured = per_step_together(runs, 50, 550 if args.quick else 1050, repeats)
+    floor, hollow, system, in_process = (measured[name] for name in ("floor", "hollow", "system", "in-process"))
     print(f"FMI floor (4 trivial FMUs, 6 in/6 out)    {1e6 * floor:9.1f} us/step")
+    print(f"vehicle's FMI exchange, no physics        {1e6 * hollow:9.1f} us/step   {hollow / floor:5.2f} x floor"
+          "   (hollow FMUs: the same variables and calls)")
     print(f"vehicle system (4 FMUs, brake-steer)      {1e6 * system:9.1f} us/step   {system / floor:5.2f} x floor")
     print(f"same shells in-process, no FMI            {1e6 * in_process:9.1f} us/step   "
           f"FMU system {system / in_process:5.2f} x in-process")
     for n in (5, 10):
         print(f"force law alone, n = {n:2d}                  {1e6 * force_law_time(n):9.2f} us/evaluation")
-    start, inputs = scenario_setup(scenario, ssp, step)
-    for name, runner in (("libcosim", run_libcosim), ("ecos", run_ecos)):
-        other = per_step(lambda steps: runner(ssp, start, inputs, steps * step, step), 50, 550, repeats)
-        print(f"{name + ' on the same SSP (Jacobi)':42s}{1e6 * other:9.1f} us/step   "
-              f"{other / system:5.2f} x the vehicle system here")
+    for name in ("libcosim", "ecos"):
+        print(f"{name + ' on the same SSP (Jacobi)':42s}{1e6 * measured[name]:9.1f} us/step   "
+              f"{measured[name] / system:5.2f} x the vehicle system here")
     chosen, wall, reference, candidates = family_step(ssp, args.quick)
     tried = ", ".join(f"{s:g} s: {100 * e:.2f} %" for s, e in candidates)
     print(f"brake-steer family (5 runs x 10 s)        {wall:9.2f} s wall at step {chosen:g} s "

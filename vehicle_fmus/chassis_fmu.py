@@ -19,6 +19,7 @@ inertia) is refused with fmi2Error and the state kept.
 from __future__ import annotations
 
 import math
+import operator
 
 from fmu_kit.slave import FmuSlave
 from fmu_kit.variables import INPUT, INTEGER, OUTPUT, PARAMETER, Variable
@@ -121,7 +122,7 @@ class ChassisSlave(FmuSlave):
         super().__init__(**kwargs)
         vr = self.vr
         names = TrackForces._fields
-        self._track_forces = tuple(tuple(vr[f"{name}_{side}"] for name in names) for side in SIDES)
+        self._track_forces = tuple(operator.itemgetter(*(vr[f"{name}_{side}"] for name in names)) for side in SIDES)
 
     def build_model(self):
         value = self.value
@@ -145,5 +146,5 @@ class ChassisSlave(FmuSlave):
 
     def advance(self, step):
         values = self.values
-        forces = [TrackForces(*(values[vr] for vr in refs)) for refs in self._track_forces]
+        forces = [TrackForces._make(inputs_of(values)) for inputs_of in self._track_forces]
         self.state = self.model.step(self.state, forces, step)

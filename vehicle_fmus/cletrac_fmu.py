@@ -39,6 +39,8 @@ brake a motor, a negative response a negative inertia.
 
 from __future__ import annotations
 
+import operator
+
 from fmu_kit.slave import FmuSlave
 from fmu_kit.variables import INPUT, OUTPUT, PARAMETER, Variable
 from pythonfmu import DefaultExperiment
@@ -113,14 +115,17 @@ class CletracTransmissionSlave(FmuSlave):
         super().__init__(**kwargs)
         self.state = start(0.0)
         self._solved = (None, None, None)  # (state, inputs, coupled_step) of the last communication point
-        self._inputs = tuple(self.vr[name] for name in INPUT_NAMES)
+        self._inputs = operator.itemgetter(*(self.vr[name] for name in INPUT_NAMES))
         self._non_negative = {self.vr[name] for name in NON_NEGATIVE_INPUTS}
 
     def _input_values(self) -> Inputs:
-        return Inputs(*(self.values[i] for i in self._inputs))
+        return Inputs._make(self._inputs(self.values))
 
     def set_values(self, vrs, values) -> None:
         """Refuse negative brake capacities and step responses; the rest as every FMU shell."""
+        if self._non_negative.isdisjoint(vrs) or min(values) >= 0.0:
+            super().set_values(vrs, values)
+            return
         accepted = []
         for vr, value in zip(vrs, values):
             if vr in self._non_negative and value < 0.0:

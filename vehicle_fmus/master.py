@@ -4,12 +4,15 @@ The wiring comes from the SSP package (:mod:`vehicle_fmus.ssp`); the order of
 the exchanges comes from the FMUs' model descriptions: a connection whose
 source output depends directly on some input (ModelStructure/Outputs
 ``dependencies``) is carried out only after the connections that set that
-input.  Connections are sorted into levels this way and, within a level,
-grouped by (source, target) instance, so each communication point costs one
-``fmi2GetReal`` and one ``fmi2SetReal`` per group, on value-reference and value
-arrays built once.  The stepping loop calls the FMI functions that fmpy loaded
-directly and checks their status itself (fmpy's wrappers add a Python call
-per FMI call).
+input.  Connections are sorted into levels this way.  In each level every
+source instance is read with one ``fmi2GetReal`` and every (source, target)
+pair set with one ``fmi2SetReal``, on value-reference and value arrays built
+once.  Where no input set later feeds any of an instance's outputs, that read
+takes all its outputs and is also the record of the communication point, so
+recording costs no extra call; the other instances are recorded after the
+exchange.  Input signals are set only when their value changes.  The stepping
+loop calls the FMI functions that fmpy loaded directly and checks their status
+itself (fmpy's wrappers add a Python call per FMI call).
 
 Stability over communication steps from 1e-4 s to 0.1 s does not come from the
 master: the FMUs exchange their stiff signals with their step derivatives and
@@ -26,6 +29,7 @@ from __future__ import annotations
 
 import ctypes
 import math
+import operator
 import shutil
 from collections import defaultdict
 from pathlib import Path
@@ -74,37 +78,34 @@ def _function(instance: FmuInstance, name: str):
     return instance.slave._functions[name]
 
 
-class _Transfer:
-    """Copy a group of Real outputs of one instance to inputs of another."""
+class _Setter:
+    """One fmi2SetReal of a fixed list of inputs of one instance."""
 
-    def __init__(self, source: FmuInstance, outputs, target: FmuInstance, inputs):
-        n = len(outputs)
-        self.source, self.target = source, target
-        self.wires = [f"{source.name}.{o} -> {target.name}.{i}" for o, i in zip(outputs, inputs)]
+    def __init__(self, target: FmuInstance, inputs: list[str], wires: list[str]):
+        n = len(inputs)
+        self.target, self.wires = target, wires
         self.count = ctypes.c_size_t(n)
-        self.source_refs = (ctypes.c_uint * n)(*source._refs(outputs, "Real"))
-        self.target_refs = (ctypes.c_uint * n)(*target._refs(inputs, "Real"))
+        self.refs = (ctypes.c_uint * n)(*target._refs(inputs, "Real"))
         self.values = (ctypes.c_double * n)()
-        self._get, self._set = _function(source, "fmi2GetReal"), _function(target, "fmi2SetReal")
+        self._set = _function(target, "fmi2SetReal")
 
-    def get(self) -> int:
-        """fmi2GetReal of the outputs; returns its status."""
-        return self._get(self.source.slave.component, self.source_refs, self.count, self.values)
-
-    def set(self) -> int:
-        """fmi2SetReal of the inputs; returns its status."""
-        return self._set(self.target.slave.component, self.target_refs, self.count, self.values)
+    def set(self, values) -> int:
+        """fmi2SetReal of ``values`` (a sequence, one per input); returns its status."""
+        self.values[:] = values
+        return self._set(self.target.slave.component, self.refs, self.count, self.values)
 
 
+class _Reader:
+    """One read (fmi2GetReal, and fmi2GetInteger if any) of a fixed list of outputs of one instance.
 
-class _Recorder:
-    """Read every output of one instance into a row slice."""
+    ``values`` holds the last read: the Reals, then the Integers as floats.
+    """
 
-    def __init__(self, instance: FmuInstance):
-        variables = instance.fmu.model_description.modelVariables
+    def __init__(self, instance: FmuInstance, real_names: list[str], integer_names: list[str] = ()):
         self.instance = instance
-        self.real_names = [v.name for v in variables if v.causality == "output" and v.type == "Real"]
-        self.integer_names = [v.name for v in variables if v.causality == "output" and v.type == "Integer"]
+        self.real_names, self.integer_names = list(real_names), list(integer_names)
+        self.names = self.real_names + self.integer_names
+        self.values: list[float] = []
         self.real_refs = (ctypes.c_uint * len(self.real_names))(*instance._refs(self.real_names, "Real"))
         self.integer_refs = (ctypes.c_uint * len(self.integer_names))(
             *instance._refs(self.integer_names, "Integer"))
@@ -112,11 +113,17 @@ class _Recorder:
         self.integers = (ctypes.c_int * len(self.integer_names))()
         self._get_real, self._get_integer = _function(instance, "fmi2GetReal"), _function(instance, "fmi2GetInteger")
 
+    @classmethod
+    def every_output(cls, instance: FmuInstance) -> "_Reader":
+        variables = instance.fmu.model_description.modelVariables
+        return cls(instance, [v.name for v in variables if v.causality == "output" and v.type == "Real"],
+                   [v.name for v in variables if v.causality == "output" and v.type == "Integer"])
+
     def columns(self) -> list[str]:
-        return [f"{self.instance.name}.{n}" for n in self.real_names + self.integer_names]
+        return [f"{self.instance.name}.{n}" for n in self.names]
 
     def read(self) -> list[float]:
-        """Every output, Integers as floats."""
+        """Read the outputs into :attr:`values` and return them."""
         component = self.instance.slave.component
         if self.real_names:
             status = self._get_real(component, self.real_refs, len(self.real_names), self.reals)
@@ -126,7 +133,22 @@ class _Recorder:
             status = self._get_integer(component, self.integer_refs, len(self.integer_names), self.integers)
             if status > _WARNING:
                 raise FMICallException("fmi2GetInteger", status)
-        return list(self.reals) + [float(i) for i in self.integers]
+        self.values = list(self.reals) + [float(i) for i in self.integers] if self.integer_names else list(self.reals)
+        return self.values
+
+
+class _Level:
+    """The exchange of one level: read each source instance once, then set each (source, target) pair."""
+
+    def __init__(self, readers: list[_Reader], setters: list[tuple[_Reader, Callable, _Setter]]):
+        self.readers = readers
+        self.setters = setters
+        """(reader, picks the values from reader.values, setter)"""
+
+
+def _picker(indices: list[int]) -> Callable[[list], tuple]:
+    """A function taking the items at ``indices`` of a list, as a tuple."""
+    return operator.itemgetter(*indices) if len(indices) > 1 else lambda values, i=indices[0]: (values[i],)
 
 
 def exchange_levels(connections: list[Connection], feedthrough: dict[str, dict[str, set[str]]]
@@ -181,13 +203,13 @@ class Master:
                 self.instances[name] = self._files[source].instantiate(name)
             self.set_start_values(start_values or {})
             self.set_inputs(inputs or {})
-            levels = exchange_levels(self.system.connections, self._feedthrough())
-            self._levels = [self._transfers(level) for level in levels]
-            self._recorders = [_Recorder(i) for i in self.instances.values()]
+            self._recorders = {name: _Reader.every_output(i) for name, i in self.instances.items()}
+            self._levels, self._recorded_late = self._plan(exchange_levels(self.system.connections,
+                                                                           self._feedthrough()))
         except Exception:
             self.close()
             raise
-        self.columns = ["time"] + [c for r in self._recorders for c in r.columns()]
+        self.columns = ["time"] + [c for r in self._recorders.values() for c in r.columns()]
 
     # ---- set-up --------------------------------------------------------------
     def _split(self, key: str) -> tuple[FmuInstance, str]:
@@ -208,7 +230,13 @@ class Master:
 
     def set_inputs(self, inputs: dict[str, Callable[[float], float]]) -> None:
         """Replace the input signals (``"instance.variable"`` -> function of time)."""
-        self._inputs = self._input_setters(inputs)
+        grouped = defaultdict(list)
+        for key, function in inputs.items():
+            instance, variable = self._split(key)
+            grouped[instance.name].append((variable, function))
+        self._inputs = [(_Setter(self.instances[name], [v for v, _ in signals], [f"{name}.{v}" for v, _ in signals]),
+                         [f for _, f in signals]) for name, signals in grouped.items()]
+        self._inputs_set: list = [None] * len(self._inputs)  # the values last set, per instance
 
     def reset(self) -> None:
         """Return every instance to its state after instantiation (fmi2Reset), for the next run.
@@ -219,14 +247,6 @@ class Master:
         for instance in self.instances.values():
             self._call(instance, "fmi2Reset", [], 0.0, instance.slave.reset)
 
-    def _input_setters(self, inputs):
-        setters = []
-        for key, function in inputs.items():
-            instance, variable = self._split(key)
-            refs = (ctypes.c_uint * 1)(*instance._refs([variable], "Real"))
-            setters.append((instance, variable, refs, function))
-        return setters
-
     def _feedthrough(self) -> dict[str, dict[str, set[str]]]:
         graph = {}
         for name, instance in self.instances.items():
@@ -234,12 +254,39 @@ class Master:
             graph[name] = {u.variable.name: {d.name for d in (u.dependencies or [])} for u in md.outputs}
         return graph
 
-    def _transfers(self, level: list[Connection]) -> list[_Transfer]:
-        groups = defaultdict(list)
-        for c in level:
-            groups[(c.source, c.target)].append(c)
-        return [_Transfer(self.instances[s], [c.output for c in group], self.instances[t],
-                          [c.input for c in group]) for (s, t), group in groups.items()]
+    def _plan(self, levels: list[list[Connection]]) -> tuple[list[_Level], list[_Reader]]:
+        """The reads and sets of each level, and the recorders to read after the exchange.
+
+        An instance's record is its read in the last level it is a source of, if
+        every connected input that feeds one of its outputs is set in an earlier
+        level: no later set changes its outputs then.
+        """
+        feedthrough = self._feedthrough()
+        set_in = {(c.target, c.input): k for k, level in enumerate(levels) for c in level}
+        last_source = {c.source: k for k, level in enumerate(levels) for c in level}
+        merged = {name for name, k in last_source.items()
+                  if all(set_in.get((name, x), -1) < k for x in set().union(*feedthrough[name].values()))}
+        planned = []
+        for k, level in enumerate(levels):
+            by_source = defaultdict(list)
+            for c in level:
+                by_source[c.source].append(c)
+            readers, setters = [], []
+            for source, connections in by_source.items():
+                if source in merged and last_source[source] == k:
+                    reader = self._recorders[source]
+                else:
+                    reader = _Reader(self.instances[source], list(dict.fromkeys(c.output for c in connections)))
+                readers.append(reader)
+                by_target = defaultdict(list)
+                for c in connections:
+                    by_target[c.target].append(c)
+                for target, group in by_target.items():
+                    setter = _Setter(self.instances[target], [c.input for c in group],
+                                     [f"{source}.{c.output} -> {target}.{c.input}" for c in group])
+                    setters.append((reader, _picker([reader.names.index(c.output) for c in group]), setter))
+            planned.append(_Level(readers, setters))
+        return planned, [r for name, r in self._recorders.items() if name not in merged]
 
     # ---- running ---------------------------------------------------------------
     @staticmethod
@@ -256,26 +303,30 @@ class Master:
             raise self._failure(instance, call, variables, time, failure) from failure
 
     def _exchange(self, time: float) -> None:
-        for instance, variable, refs, function in self._inputs:
-            value = (ctypes.c_double * 1)(function(time))
-            s = instance.slave
-            self._call(instance, "fmi2SetReal", [variable], time,
-                       lambda: s.fmi2SetReal(s.component, refs, 1, value))
+        for k, (setter, functions) in enumerate(self._inputs):
+            values = [f(time) for f in functions]
+            if values != self._inputs_set[k]:
+                status = setter.set(values)
+                if status > _WARNING:
+                    raise self._failure(setter.target, "fmi2SetReal", setter.wires, time,
+                                        FMICallException("fmi2SetReal", status))
+                self._inputs_set[k] = values
         for level in self._levels:
-            for transfer in level:
-                status = transfer.get()
+            for reader in level.readers:
+                self._call(reader.instance, "fmi2GetReal", reader.names, time, reader.read)
+            for reader, pick, setter in level.setters:
+                status = setter.set(pick(reader.values))
                 if status > _WARNING:
-                    raise self._failure(transfer.source, "fmi2GetReal", transfer.wires, time,
-                                        FMICallException("fmi2GetReal", status))
-                status = transfer.set()
-                if status > _WARNING:
-                    raise self._failure(transfer.target, "fmi2SetReal", transfer.wires, time,
+                    raise self._failure(setter.target, "fmi2SetReal", setter.wires, time,
                                         FMICallException("fmi2SetReal", status))
 
     def _record(self, time: float) -> list[float]:
+        """The row of the communication point just exchanged (reading the instances not read in it)."""
+        for recorder in self._recorded_late:
+            self._call(recorder.instance, "fmi2GetReal", recorder.names, time, recorder.read)
         row = [time]
-        for recorder in self._recorders:
-            row += self._call(recorder.instance, "fmi2GetReal", recorder.real_names, time, recorder.read)
+        for recorder in self._recorders.values():
+            row += recorder.values
         return row
 
     def run(self, stop_time: float, step: float, start_time: float = 0.0,
@@ -289,6 +340,7 @@ class Master:
         every = max(1, int(round((output_interval or step) / step)))
         rows: list[list[float]] = []
         time = start_time
+        self._inputs_set = [None] * len(self._inputs)  # start values may have changed the inputs: set all
         try:
             for instance in self.instances.values():
                 self._call(instance, "initialisation", [], time, lambda i=instance: i.initialize(start_time))

@@ -32,6 +32,17 @@ from typing import NamedTuple, Sequence
 SPIN_POLE_LIMIT = 1.0e6
 """|e_x|, |e_y| are clamped to this many metres when omega_z is (nearly) zero."""
 
+_SQUARE_LIMIT = 1.0e300
+"""Below this, s_L^2 + s_T^2 has not overflowed and its square root is the slip speed."""
+
+
+def _slip_speed(s_L: float, s_T: float, square: float) -> float:
+    """``|s| = sqrt(s_L^2 + s_T^2)`` from ``square = s_L^2 + s_T^2``; math.hypot where that overflowed.
+
+    math.sqrt compiles to one C call (``setup.py``), math.hypot to a Python call.
+    """
+    return math.sqrt(square) if square < _SQUARE_LIMIT else math.hypot(s_L, s_T)
+
 
 class GroundForces(NamedTuple):
     """Force and moment of the ground on the track at C, in the track frame."""
@@ -74,7 +85,7 @@ def ground_forces(
     """Sum of the per-contact-point friction forces (eqs. 3.3, 3.4, 3.12-3.16)."""
     s_L = v_x - v_belt
     s_L_sq = s_L * s_L
-    hypot = math.hypot
+    v_s_sq = v_s * v_s
     sum_L = 0.0  # sum G_q / d_q            (times -mu_L s_L gives F_L)
     sum_T = 0.0  # sum G_q s_T / d_q        (times -mu_T gives F_T)
     sum_M = 0.0  # sum x_q G_q s_T / d_q    (times -mu_T gives M_z)
@@ -82,7 +93,8 @@ def ground_forces(
         if g == 0.0:
             continue
         s_T = v_y + omega_z * x
-        d = hypot(s_L, s_T) if s_L_sq + s_T * s_T > v_s * v_s else v_s
+        square = s_L_sq + s_T * s_T
+        d = _slip_speed(s_L, s_T, square) if square > v_s_sq else v_s
         w = g / d
         sum_L += w
         w_T = w * s_T
@@ -111,8 +123,9 @@ def longitudinal_force(
         if g == 0.0:
             continue
         s_T = v_y + omega_z * x
-        if s_L * s_L + s_T * s_T > v_s_sq:
-            d = math.hypot(s_L, s_T)
+        square = s_L * s_L + s_T * s_T
+        if square > v_s_sq:
+            d = _slip_speed(s_L, s_T, square)
             w = g / d
             u_T = s_T / d
             stiffness += w * u_T * u_T
@@ -146,8 +159,9 @@ def force_jacobian(
         if g == 0.0:
             continue
         s_T = v_y + omega_z * x
-        if s_L * s_L + s_T * s_T > v_s * v_s:
-            d = math.hypot(s_L, s_T)
+        square = s_L * s_L + s_T * s_T
+        if square > v_s * v_s:
+            d = _slip_speed(s_L, s_T, square)
             u_L, u_T = s_L / d, s_T / d  # unit sliding direction: no overflow
             w = g / d
             k_LL = w * u_T * u_T
@@ -202,7 +216,8 @@ def damping_matrix(
         if g == 0.0:
             continue
         s_T = v_y + omega_z * x
-        d = math.hypot(s_L, s_T) if s_L * s_L + s_T * s_T > v_s_sq else v_s
+        square = s_L * s_L + s_T * s_T
+        d = _slip_speed(s_L, s_T, square) if square > v_s_sq else v_s
         w = g / d
         total += w
         moment += w * x

@@ -109,7 +109,10 @@ def load_centre(positions: tuple[float, ...], loads: list[float]) -> float:
     total = sum(loads)
     if total <= 0.0:
         return 0.0
-    return sum(g * x for g, x in zip(loads, positions)) / total
+    moment = 0.0
+    for g, x in zip(loads, positions):
+        moment += g * x
+    return moment / total
 
 
 def load_centre_parameter(x_load: float, length: float) -> float:

@@ -179,7 +179,12 @@ class Speeds(NamedTuple):
 
 def speeds(U_p: float, omega_c: float, delta: float) -> Speeds:
     """Drum and output-shaft speeds from the carrier speed and ``delta = omega_bL - omega_c`` (A.16-A.19)."""
-    return Speeds(omega_c + delta, omega_c - delta, omega_c + U_p * delta, omega_c - U_p * delta)
+    return Speeds._make(_speeds(U_p, omega_c, delta))
+
+
+def _speeds(U_p: float, omega_c: float, delta: float) -> tuple[float, float, float, float]:
+    """:func:`speeds` as a plain tuple, in the order of :class:`Speeds` (unboxed in compiled code)."""
+    return omega_c + delta, omega_c - delta, omega_c + U_p * delta, omega_c - U_p * delta
 
 
 def generalized_forces(U_p: float, M_c: float, M_2: float, M_4: float, M_5: float,
@@ -328,7 +333,7 @@ def step(p: CletracParameters, state: TransmissionState, M_engine: float, brake_
     """
     U_p, U_t, omega_s = p.U_p, p.U_t, p.omega_brake_s
     omega_c0, delta0, twist_left0, twist_right0 = state
-    now = speeds(U_p, omega_c0, delta0)
+    now = _speeds(U_p, omega_c0, delta0)  # the Speeds order: brake left, brake right, shaft left, shaft right
     E = p.K_shaft * h + p.c_shaft
 
     def shaft(twist0: float, omega_shaft: float, sprocket: Sprocket) -> tuple[float, float]:
@@ -338,8 +343,8 @@ def step(p: CletracParameters, state: TransmissionState, M_engine: float, brake_
                                          + sprocket.admittance * sprocket.reference_torque)) / D
         return tau, E / (U_t * D)
 
-    tau_left0, q_left = shaft(twist_left0, now.omega_shaft_left, left)
-    tau_right0, q_right = shaft(twist_right0, now.omega_shaft_right, right)
+    tau_left0, q_left = shaft(twist_left0, now[2], left)
+    tau_right0, q_right = shaft(twist_right0, now[3], right)
     # Residuals R_c = J_c (omega_c1 - omega_c0)/h - Q_c, R_delta = J_b (delta_1 - delta_0)/h - Q_delta
     # at the start of the step, without the brakes; and their slopes without the brakes.
     shafts_c = (tau_left0 + tau_right0) / U_t - p.U_m * M_engine
@@ -352,8 +357,8 @@ def step(p: CletracParameters, state: TransmissionState, M_engine: float, brake_
         """Increments (d omega_c, d delta) that solve the equations on the given brake pieces."""
         m_left, n_left = _brake_piece(brake_left, omega_s, pieces[0])
         m_right, n_right = _brake_piece(brake_right, omega_s, pieces[1])
-        brake_l = m_left + n_left * now.omega_brake_left
-        brake_r = m_right + n_right * now.omega_brake_right
+        brake_l = m_left + n_left * now[0]
+        brake_r = m_right + n_right * now[1]
         r_c = shafts_c - brake_l - brake_r
         r_d = shafts_delta - brake_l + brake_r
         a_cc = base_cc - n_left - n_right
@@ -363,13 +368,13 @@ def step(p: CletracParameters, state: TransmissionState, M_engine: float, brake_
         return (a_cd * r_d - a_dd * r_c) / det, (a_cd * r_c - a_cc * r_d) / det
 
     def pieces_of(increments: tuple[float, float]) -> tuple[int, int]:
-        drums = speeds(U_p, omega_c0 + increments[0], delta0 + increments[1])
-        return _piece(drums.omega_brake_left, omega_s), _piece(drums.omega_brake_right, omega_s)
+        drums = _speeds(U_p, omega_c0 + increments[0], delta0 + increments[1])
+        return _piece(drums[0], omega_s), _piece(drums[1], omega_s)
 
     def violation(pieces: tuple[int, int], increments: tuple[float, float]) -> float:
-        drums = speeds(U_p, omega_c0 + increments[0], delta0 + increments[1])
-        return (_violation(brake_left, omega_s, pieces[0], drums.omega_brake_left)
-                + _violation(brake_right, omega_s, pieces[1], drums.omega_brake_right))
+        drums = _speeds(U_p, omega_c0 + increments[0], delta0 + increments[1])
+        return (_violation(brake_left, omega_s, pieces[0], drums[0])
+                + _violation(brake_right, omega_s, pieces[1], drums[1]))
 
     tried: dict[tuple[int, int], tuple[float, tuple[float, float]]] = {}
     pieces: tuple[int, int] | None = pieces_of((0.0, 0.0))
@@ -389,15 +394,15 @@ def step(p: CletracParameters, state: TransmissionState, M_engine: float, brake_
     omega_c1, delta1 = omega_c0 + d_omega_c, delta0 + d_delta
     tau_left1 = tau_left0 + q_left * (d_omega_c + U_p * d_delta)
     tau_right1 = tau_right0 + q_right * (d_omega_c - U_p * d_delta)
-    end = speeds(U_p, omega_c1, delta1)
+    end = _speeds(U_p, omega_c1, delta1)
 
     def twist(twist0: float, omega_shaft: float, tau: float, sprocket: Sprocket) -> float:
         omega_drive = sprocket.omega + sprocket.admittance * (tau - sprocket.reference_torque)
         return twist0 + h * (omega_shaft / U_t - omega_drive)
 
     return StepResult(
-        TransmissionState(omega_c1, delta1, twist(twist_left0, end.omega_shaft_left, tau_left1, left),
-                          twist(twist_right0, end.omega_shaft_right, tau_right1, right)),
+        TransmissionState(omega_c1, delta1, twist(twist_left0, end[2], tau_left1, left),
+                          twist(twist_right0, end[3], tau_right1, right)),
         tau_left1, tau_right1)
 
 
@@ -464,9 +469,9 @@ def coupled_torques(p: CletracParameters, s: DriveLine, u: Inputs,
     result = solved if solved is not None else coupled_step(p, s, u)
     if result is not None:
         return result.tau_left, result.tau_right
-    now = speeds(p.U_p, s.omega_c, s.delta)
-    return (shaft_torque(p, s.twist_left, now.omega_shaft_left, u.omega_drive_left),
-            shaft_torque(p, s.twist_right, now.omega_shaft_right, u.omega_drive_right))
+    now = _speeds(p.U_p, s.omega_c, s.delta)
+    return (shaft_torque(p, s.twist_left, now[2], u.omega_drive_left),
+            shaft_torque(p, s.twist_right, now[3], u.omega_drive_right))
 
 
 def advance(p: CletracParameters, s: DriveLine, u: Inputs, h: float,

@@ -10,6 +10,7 @@ import pytest
 from track_fmu.load_distribution import contact_positions
 from vehicle_fmus import cli
 from vehicle_fmus.chassis import ChassisParameters
+from vehicle_fmus.master import Master
 from vehicle_fmus.scenario import Scenario, load, run_scenario
 
 CHASSIS = ChassisParameters()
@@ -140,3 +141,13 @@ def test_runs_on_reset_instances_equal_fresh_runs(ssp):
     fresh = [run_scenario(s, ssp, stop_time=1.0) for s in (brake, straight)]
     assert np.array_equal(reused[0].rows, fresh[0].rows) and np.array_equal(reused[2].rows, fresh[0].rows)
     assert np.array_equal(reused[1].rows, fresh[1].rows)
+
+
+def test_the_master_reads_each_instance_once_and_sets_each_target_once_per_level(built_fmus):
+    """16 FMI calls per step for the vehicle: 4 reads (+2 of Integers), 6 sets, 4 doSteps, no extra record."""
+    with Master(built_fmus["TrackedVehicle"]) as master:
+        reads = [reader.instance.name for level in master._levels for reader in level.readers]
+        sets = [(k, setter.target.name) for k, level in enumerate(master._levels) for _, setter in level.setters]
+        assert sorted(reads) == sorted(master.instances)  # every instance read once per step ...
+        assert master._recorded_late == []  # ... and that read is its record
+        assert len(sets) == len(set(sets)) == 6  # one set per target and level

@@ -23,6 +23,7 @@ since shared machines are noisy):
   of the 1e-4 s run, its wall time and that step;
 - libcosim and ecos running the same SSP file at the same step
   (:mod:`vehicle_fmus.third_party`), and their ratio to the project's master;
+  libcosim on the hollow vehicle too, the ratio the exchange alone allows;
 - scaling: the cost per step against the number of road wheels n and the wall
   time against the simulated time.
 
@@ -224,9 +225,11 @@ def main(argv=None) -> int:
     print(f"benchmark of the co-simulation, {time.strftime('%Y-%m-%d %H:%M')}, medians of {repeats} repeats")
     start, inputs = scenario_setup(scenario, ssp, step)
     with tempfile.TemporaryDirectory(prefix="bench_") as work:
+        hollow_ssp = hollow_system(Path(work))
         runs = {
             "floor": _floor_run(floor_system(Path(work)), step),
-            "hollow": _scenario_run(hollow_system(Path(work)), scenario, step),
+            "hollow": _scenario_run(hollow_ssp, scenario, step),
+            "libcosim, hollow": lambda steps: run_libcosim(hollow_ssp, start, inputs, steps * step, step),
             "system": _scenario_run(ssp, scenario, step),
             "in-process": _in_process_run(ssp, scenario, step),
             "libcosim": lambda steps: run_libcosim(ssp, start, inputs, steps * step, step),
@@ -245,6 +248,8 @@ def main(argv=None) -> int:
     for name in ("libcosim", "ecos"):
         print(f"{name + ' on the same SSP (Jacobi)':42s}{1e6 * measured[name]:9.1f} us/step   "
               f"{measured[name] / system:5.2f} x the vehicle system here")
+    print(f"libcosim on the hollow vehicle            {1e6 * measured['libcosim, hollow']:9.1f} us/step   "
+          f"{measured['libcosim, hollow'] / hollow:5.2f} x the hollow vehicle here (the ratio without physics)")
     chosen, wall, reference, candidates = family_step(ssp, args.quick)
     tried = ", ".join(f"{s:g} s: {100 * e:.2f} %" for s, e in candidates)
     print(f"brake-steer family (5 runs x 10 s)        {wall:9.2f} s wall at step {chosen:g} s "

@@ -5,8 +5,8 @@ the exchanges comes from the FMUs' model descriptions: a connection whose
 source output depends directly on some input (ModelStructure/Outputs
 ``dependencies``) is carried out only after the connections that set that
 input.  Connections are sorted into levels this way.  In each level every
-source instance is read with one ``fmi2GetReal`` and every (source, target)
-pair set with one ``fmi2SetReal``, on value-reference and value arrays built
+source instance is read with one ``fmi2GetReal`` and every target instance
+set with one ``fmi2SetReal``, on value-reference and value arrays built
 once.  Where no input set later feeds any of an instance's outputs, that read
 takes all its outputs and is also the record of the communication point, so
 recording costs no extra call; the other instances are recorded after the
@@ -138,17 +138,31 @@ class _Reader:
 
 
 class _Level:
-    """The exchange of one level: read each source instance once, then set each (source, target) pair."""
+    """The exchange of one level: read each source instance once, then set each target instance once."""
 
-    def __init__(self, readers: list[_Reader], setters: list[tuple[_Reader, Callable, _Setter]]):
+    def __init__(self, readers: list[_Reader], setters: list[tuple[Callable[[], tuple], _Setter]]):
         self.readers = readers
         self.setters = setters
-        """(reader, picks the values from reader.values, setter)"""
+        """(gathers the target's values from the readers' last reads, setter)"""
 
 
 def _picker(indices: list[int]) -> Callable[[list], tuple]:
     """A function taking the items at ``indices`` of a list, as a tuple."""
     return operator.itemgetter(*indices) if len(indices) > 1 else lambda values, i=indices[0]: (values[i],)
+
+
+def _gather(parts: list[tuple[_Reader, Callable[[list], tuple]]]) -> Callable[[], tuple]:
+    """A function joining, in order, the values each ``(reader, picker)`` picks from the reader's last read."""
+    if len(parts) == 1:
+        (reader, pick), = parts
+        return lambda: pick(reader.values)
+
+    def gather() -> tuple:
+        values: tuple = ()
+        for reader, pick in parts:
+            values += pick(reader.values)
+        return values
+    return gather
 
 
 def exchange_levels(connections: list[Connection], feedthrough: dict[str, dict[str, set[str]]]
@@ -271,21 +285,25 @@ class Master:
             by_source = defaultdict(list)
             for c in level:
                 by_source[c.source].append(c)
-            readers, setters = [], []
+            readers = {}
             for source, connections in by_source.items():
                 if source in merged and last_source[source] == k:
-                    reader = self._recorders[source]
+                    readers[source] = self._recorders[source]
                 else:
-                    reader = _Reader(self.instances[source], list(dict.fromkeys(c.output for c in connections)))
-                readers.append(reader)
-                by_target = defaultdict(list)
-                for c in connections:
-                    by_target[c.target].append(c)
-                for target, group in by_target.items():
-                    setter = _Setter(self.instances[target], [c.input for c in group],
-                                     [f"{source}.{c.output} -> {target}.{c.input}" for c in group])
-                    setters.append((reader, _picker([reader.names.index(c.output) for c in group]), setter))
-            planned.append(_Level(readers, setters))
+                    readers[source] = _Reader(self.instances[source],
+                                              list(dict.fromkeys(c.output for c in connections)))
+            setters = []
+            by_target = defaultdict(lambda: defaultdict(list))  # target -> source -> its connections
+            for c in level:
+                by_target[c.target][c.source].append(c)
+            for target, sources in by_target.items():
+                wires = [c for group in sources.values() for c in group]
+                setter = _Setter(self.instances[target], [c.input for c in wires],
+                                 [f"{c.source}.{c.output} -> {target}.{c.input}" for c in wires])
+                parts = [(readers[source], _picker([readers[source].names.index(c.output) for c in group]))
+                         for source, group in sources.items()]
+                setters.append((_gather(parts), setter))
+            planned.append(_Level(list(readers.values()), setters))
         return planned, [r for name, r in self._recorders.items() if name not in merged]
 
     # ---- running ---------------------------------------------------------------
@@ -314,8 +332,8 @@ class Master:
         for level in self._levels:
             for reader in level.readers:
                 self._call(reader.instance, "fmi2GetReal", reader.names, time, reader.read)
-            for reader, pick, setter in level.setters:
-                status = setter.set(pick(reader.values))
+            for gather, setter in level.setters:
+                status = setter.set(gather())
                 if status > _WARNING:
                     raise self._failure(setter.target, "fmi2SetReal", setter.wires, time,
                                         FMICallException("fmi2SetReal", status))

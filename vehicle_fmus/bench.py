@@ -82,10 +82,6 @@ def per_step_together(runs: dict, short: int, long: int, repeats: int) -> dict[s
             for name, (short_runs, long_runs) in times.items()}
 
 
-def per_step(run, short: int, long: int, repeats: int) -> float:
-    """Seconds per step of ``run(steps)``, from the difference of two lengths (set-up excluded)."""
-    return per_step_together({"run": run}, short, long, repeats)["run"]
-
 
 def floor_system(work: Path) -> Path:
     """Build the trivial FMU and the ring of four of them as an SSP file in ``work``."""
@@ -219,7 +215,7 @@ def main(argv=None) -> int:
     if not ssp.is_file():
         print(f"error: no system file {ssp}; run 'python build.py' first", file=sys.stderr)
         return 2
-    repeats = 3 if args.quick else 5
+    repeats = 3 if args.quick else 7
     step = 0.01
     scenario = load("brake-steer")
     print(f"benchmark of the co-simulation, {time.strftime('%Y-%m-%d %H:%M')}, medians of {repeats} repeats")
@@ -235,7 +231,7 @@ def main(argv=None) -> int:
             "libcosim": lambda steps: run_libcosim(ssp, start, inputs, steps * step, step),
             "ecos": lambda steps: run_ecos(ssp, start, inputs, steps * step, step),
         }
-        measured = per_step_together(runs, 50, 550 if args.quick else 1050, repeats)
+        measured = per_step_together(runs, 50, 550 if args.quick else 2050, repeats)
     floor, hollow, system, in_process = (measured[name] for name in ("floor", "hollow", "system", "in-process"))
     print(f"FMI floor (4 trivial FMUs, 6 in/6 out)    {1e6 * floor:9.1f} us/step")
     print(f"vehicle's FMI exchange, no physics        {1e6 * hollow:9.1f} us/step   {hollow / floor:5.2f} x floor"
@@ -254,11 +250,12 @@ def main(argv=None) -> int:
     tried = ", ".join(f"{s:g} s: {100 * e:.2f} %" for s, e in candidates)
     print(f"brake-steer family (5 runs x 10 s)        {wall:9.2f} s wall at step {chosen:g} s "
           f"(yaw rate at 10 s vs {'1e-3' if args.quick else '1e-4'} s run: {tried})")
-    print("scaling with road wheels (per step):     ", end="")
-    for n in (3, 5, 10, 20):
-        wheels = replace(scenario, parameters={**scenario.parameters, "track_left.n": n, "track_right.n": n})
-        print(f" n={n}: {1e6 * per_step(_scenario_run(ssp, wheels, step), 50, 300, 3):.0f} us", end="")
-    print()
+    wheels = {n: _scenario_run(ssp, replace(scenario, parameters={**scenario.parameters, "track_left.n": n,
+                                                                  "track_right.n": n}), step)
+              for n in (3, 5, 10, 20)}
+    by_wheels = per_step_together(wheels, 50, 550, repeats)
+    print("scaling with road wheels (per step):     " + "".join(f" n={n}: {1e6 * t:.0f} us"
+                                                         for n, t in by_wheels.items()))
     print("scaling with simulated time (wall):      ", end="")
     for stop in (5.0, 10.0, 20.0):
         wall = _median_time(lambda: run_scenario(scenario, ssp, step=step, stop_time=stop), 3)

@@ -133,7 +133,8 @@ class _Reader:
             status = self._get_integer(component, self.integer_refs, len(self.integer_names), self.integers)
             if status > _WARNING:
                 raise FMICallException("fmi2GetInteger", status)
-        self.values = list(self.reals) + [float(i) for i in self.integers] if self.integer_names else list(self.reals)
+        # a ctypes array's slice is a list made in C, several times faster than list() of it
+        self.values = self.reals[:] + [float(i) for i in self.integers[:]] if self.integer_names else self.reals[:]
         return self.values
 
 

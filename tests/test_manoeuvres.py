@@ -41,13 +41,13 @@ def test_in_the_brake_steer_family_the_drum_stops_sooner_as_k_b_rises_and_all_en
     assert radii.mean() == pytest.approx(steady_turn(final_speed, 1.5).radius, rel=0.01)
 
 
-def test_the_yaw_rate_converges_at_least_first_order_and_cpu_time_grows_as_the_step_falls(dist, tmp_path):
+def test_the_yaw_rate_converges_at_least_first_order_and_each_step_s_cpu_time_is_recorded(dist, tmp_path):
     study = manoeuvres.step_study(dist, tmp_path, steps=(5e-4, 1e-3, 1e-2, 1e-1), at_time=3.0)
     differences = np.abs(study.yaw_rates[1:] - study.yaw_rates[0])
     assert np.all(np.diff(differences) > 0)  # the larger the step, the larger the difference
     assert differences[2] / differences[1] > 0.5 * 10.0  # first order: 10x the step, about 10x the error
-    # CPU time grows as the step falls (process time; compared across tenfold steps, robust to load)
-    assert study.cpu_times[0] > study.cpu_times[2] > study.cpu_times[3]
+    # the CPU times are plotted (Fig. 6.7) but not compared: no timed assertions (the benchmark measures speed)
+    assert study.cpu_times.shape == (4,) and np.all(np.isfinite(study.cpu_times)) and np.all(study.cpu_times > 0)
 
 
 def test_report_writes_every_figure_with_its_reading(dist, tmp_path):

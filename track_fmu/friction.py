@@ -72,7 +72,7 @@ class ForceJacobian(NamedTuple):
 
 
 def ground_forces(
-    positions: Sequence[float],
+    positions: tuple[float, ...],
     loads: Sequence[float],
     v_x: float,
     v_y: float,
@@ -104,8 +104,8 @@ def ground_forces(
 
 
 def longitudinal_force(
-    positions: Sequence[float],
-    loads: Sequence[float],
+    positions: tuple[float, ...],
+    loads: list[float],
     s_L: float,
     v_y: float,
     omega_z: float,
@@ -137,7 +137,7 @@ def longitudinal_force(
 
 
 def force_jacobian(
-    positions: Sequence[float],
+    positions: tuple[float, ...],
     loads: Sequence[float],
     v_x: float,
     v_y: float,
@@ -187,7 +187,7 @@ def force_jacobian(
 
 
 def damping_matrix(
-    positions: Sequence[float],
+    positions: tuple[float, ...],
     loads: Sequence[float],
     v_x: float,
     v_y: float,

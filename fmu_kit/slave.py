@@ -53,6 +53,17 @@ from .variables import INPUT, INTEGER, OUTPUT, PARAMETER, Variable
 _isfinite = math.isfinite
 
 
+def _first_non_finite(values) -> int | None:
+    """Index of the first value that is not finite, None if all are.
+
+    One sum checks the usual case at once: a sum of finite values is finite,
+    unless it overflows, when the scan finds none.
+    """
+    if _isfinite(sum(values)):
+        return None
+    return next((k for k, value in enumerate(values) if not _isfinite(value)), None)
+
+
 class NoState(NamedTuple):
     """The internal states of an FMU that has none."""
 
@@ -197,10 +208,8 @@ class FmuSlave(Fmi2Slave):
 
     def _non_finite_state(self) -> str | None:
         """``"name = value"`` of the first internal state that is not finite (None if all are)."""
-        if _isfinite(sum(self.state)):  # a sum of finite values is finite, unless it overflows
-            return None
-        return next((f"{name} = {value!r}" for name, value in zip(self.STATE._fields, self.state)
-                     if not _isfinite(value)), None)
+        k = _first_non_finite(self.state)
+        return None if k is None else f"{self.STATE._fields[k]} = {self.state[k]!r}"
 
     def get_real(self, vrs):
         if self._outputs_stale:
@@ -222,7 +231,7 @@ class FmuSlave(Fmi2Slave):
     def set_values(self, vrs, values) -> None:
         """Store input and parameter values; refuse what FMI or the physics forbids."""
         store = self.values
-        if self._real_inputs.issuperset(vrs) and _isfinite(sum(values)):  # the usual case, checked at once
+        if self._real_inputs.issuperset(vrs) and _first_non_finite(values) is None:  # the usual case, at once
             for vr, value in zip(vrs, values):
                 store[vr] = value
             if not self._outputs_stale and not self._feeding_inputs.isdisjoint(vrs):
@@ -286,10 +295,9 @@ class FmuSlave(Fmi2Slave):
             outputs = self.compute_outputs()
         except Exception as exc:  # never let pythonfmu turn this into fmi2Fatal
             return None, f"computing the outputs failed: {exc!r}"
-        if not _isfinite(sum(outputs)):  # a sum of finite values is finite, unless it overflows
-            for vr, value in zip(self._output_refs, outputs):
-                if not _isfinite(value):
-                    return None, f"output {self.VARIABLES[vr].name} = {value!r} is not finite"
+        k = _first_non_finite(outputs)
+        if k is not None:
+            return None, f"output {self.VARIABLES[self._output_refs[k]].name} = {outputs[k]!r} is not finite"
         return outputs, None
 
     def _store_outputs(self, outputs) -> None:

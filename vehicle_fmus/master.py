@@ -78,6 +78,12 @@ def _function(instance: FmuInstance, name: str):
     return instance.slave._functions[name]
 
 
+def _checked(name: str, status: int) -> None:
+    """Raise FMICallException if the FMI call ``name`` failed (a status above fmi2Warning)."""
+    if status > _WARNING:
+        raise FMICallException(name, status)
+
+
 class _Setter:
     """One fmi2SetReal of a fixed list of inputs of one instance."""
 
@@ -89,10 +95,10 @@ class _Setter:
         self.values = (ctypes.c_double * n)()
         self._set = _function(target, "fmi2SetReal")
 
-    def set(self, values) -> int:
-        """fmi2SetReal of ``values`` (a sequence, one per input); returns its status."""
+    def set(self, values) -> None:
+        """fmi2SetReal of ``values`` (a sequence, one per input); raises FMICallException if it fails."""
         self.values[:] = values
-        return self._set(self.target.slave.component, self.refs, self.count, self.values)
+        _checked("fmi2SetReal", self._set(self.target.slave.component, self.refs, self.count, self.values))
 
 
 class _Reader:
@@ -126,13 +132,10 @@ class _Reader:
         """Read the outputs into :attr:`values` and return them."""
         component = self.instance.slave.component
         if self.real_names:
-            status = self._get_real(component, self.real_refs, len(self.real_names), self.reals)
-            if status > _WARNING:
-                raise FMICallException("fmi2GetReal", status)
+            _checked("fmi2GetReal", self._get_real(component, self.real_refs, len(self.real_names), self.reals))
         if self.integer_names:
-            status = self._get_integer(component, self.integer_refs, len(self.integer_names), self.integers)
-            if status > _WARNING:
-                raise FMICallException("fmi2GetInteger", status)
+            _checked("fmi2GetInteger", self._get_integer(component, self.integer_refs, len(self.integer_names),
+                                                         self.integers))
         # a ctypes array's slice is a list made in C, several times faster than list() of it
         self.values = self.reals[:] + [float(i) for i in self.integers[:]] if self.integer_names else self.reals[:]
         return self.values
@@ -315,9 +318,10 @@ class Master:
         return _Failure(f"instance {instance.name}: {call} failed at t = {time:.6g} s "
                         f"(variables: {names}): {log} [{failure}]")
 
-    def _call(self, instance: FmuInstance, call: str, variables, time: float, action):
+    def _call(self, instance: FmuInstance, call: str, variables, time: float, action, *arguments):
+        """``action(*arguments)``; a failed FMI call in it becomes a _Failure naming instance, call and time."""
         try:
-            return action()
+            return action(*arguments)
         except FMICallException as failure:
             raise self._failure(instance, call, variables, time, failure) from failure
 
@@ -325,19 +329,13 @@ class Master:
         for k, (setter, functions) in enumerate(self._inputs):
             values = [f(time) for f in functions]
             if values != self._inputs_set[k]:
-                status = setter.set(values)
-                if status > _WARNING:
-                    raise self._failure(setter.target, "fmi2SetReal", setter.wires, time,
-                                        FMICallException("fmi2SetReal", status))
+                self._call(setter.target, "fmi2SetReal", setter.wires, time, setter.set, values)
                 self._inputs_set[k] = values
         for level in self._levels:
             for reader in level.readers:
                 self._call(reader.instance, "fmi2GetReal", reader.names, time, reader.read)
             for gather, setter in level.setters:
-                status = setter.set(gather())
-                if status > _WARNING:
-                    raise self._failure(setter.target, "fmi2SetReal", setter.wires, time,
-                                        FMICallException("fmi2SetReal", status))
+                self._call(setter.target, "fmi2SetReal", setter.wires, time, setter.set, gather())
 
     def _record(self, time: float) -> list[float]:
         """The row of the communication point just exchanged (reading the instances not read in it)."""
@@ -363,16 +361,16 @@ class Master:
         try:
             for instance in self.instances.values():
                 self._call(instance, "initialisation", [], time, lambda i=instance: i.initialize(start_time))
-            stepping = [(instance, _function(instance, "fmi2DoStep")) for instance in self.instances.values()]
+            stepping = [(instance, instance.slave.component, _function(instance, "fmi2DoStep"))
+                        for instance in self.instances.values()]
             for k in range(steps):
                 time = start_time + k * step
                 self._exchange(time)
                 if k % every == 0:
                     rows.append(self._record(time))
-                for instance, do_step in stepping:
-                    status = do_step(instance.slave.component, time, step, 1)
-                    if status > _WARNING:
-                        raise self._failure(instance, "fmi2DoStep", [], time, FMICallException("fmi2DoStep", status))
+                for instance, component, do_step in stepping:
+                    status = do_step(component, time, step, 1)
+                    self._call(instance, "fmi2DoStep", [], time, _checked, "fmi2DoStep", status)
                 if progress is not None:
                     progress((k + 1) / steps)
             time = start_time + steps * step

@@ -84,21 +84,31 @@ def _checked(name: str, status: int) -> None:
         raise FMICallException(name, status)
 
 
+class _CallFailed(FMICallException):
+    """A failed FMI call of the stepping loop, with the instance and the variables it concerned."""
+
+    def __init__(self, instance: FmuInstance, call: str, variables, status: int):
+        super().__init__(call, status)
+        self.instance, self.call, self.variables = instance, call, variables
+
+
 class _Setter:
     """One fmi2SetReal of a fixed list of inputs of one instance."""
 
     def __init__(self, target: FmuInstance, inputs: list[str], wires: list[str]):
         n = len(inputs)
         self.target, self.wires = target, wires
-        self.count = ctypes.c_size_t(n)
-        self.refs = (ctypes.c_uint * n)(*target._refs(inputs, "Real"))
         self.values = (ctypes.c_double * n)()
         self._set = _function(target, "fmi2SetReal")
+        self._arguments = (target.slave.component, (ctypes.c_uint * n)(*target._refs(inputs, "Real")),
+                           ctypes.c_size_t(n), self.values)
 
     def set(self, values) -> None:
-        """fmi2SetReal of ``values`` (a sequence, one per input); raises FMICallException if it fails."""
+        """fmi2SetReal of ``values`` (a sequence, one per input); raises _CallFailed if it fails."""
         self.values[:] = values
-        _checked("fmi2SetReal", self._set(self.target.slave.component, self.refs, self.count, self.values))
+        status = self._set(*self._arguments)
+        if status > _WARNING:
+            raise _CallFailed(self.target, "fmi2SetReal", self.wires, status)
 
 
 class _Reader:
@@ -118,6 +128,9 @@ class _Reader:
         self.reals = (ctypes.c_double * len(self.real_names))()
         self.integers = (ctypes.c_int * len(self.integer_names))()
         self._get_real, self._get_integer = _function(instance, "fmi2GetReal"), _function(instance, "fmi2GetInteger")
+        component = instance.slave.component
+        self._real_arguments = (component, self.real_refs, len(self.real_names), self.reals)
+        self._integer_arguments = (component, self.integer_refs, len(self.integer_names), self.integers)
 
     @classmethod
     def every_output(cls, instance: FmuInstance) -> "_Reader":
@@ -129,15 +142,19 @@ class _Reader:
         return [f"{self.instance.name}.{n}" for n in self.names]
 
     def read(self) -> list[float]:
-        """Read the outputs into :attr:`values` and return them."""
-        component = self.instance.slave.component
+        """Read the outputs into :attr:`values` and return them; raises _CallFailed if a call fails."""
         if self.real_names:
-            _checked("fmi2GetReal", self._get_real(component, self.real_refs, len(self.real_names), self.reals))
+            status = self._get_real(*self._real_arguments)
+            if status > _WARNING:
+                raise _CallFailed(self.instance, "fmi2GetReal", self.real_names, status)
         if self.integer_names:
-            _checked("fmi2GetInteger", self._get_integer(component, self.integer_refs, len(self.integer_names),
-                                                         self.integers))
-        # a ctypes array's slice is a list made in C, several times faster than list() of it
-        self.values = self.reals[:] + [float(i) for i in self.integers[:]] if self.integer_names else self.reals[:]
+            status = self._get_integer(*self._integer_arguments)
+            if status > _WARNING:
+                raise _CallFailed(self.instance, "fmi2GetInteger", self.integer_names, status)
+            # a ctypes array's slice is a list made in C, several times faster than list() of it
+            self.values = self.reals[:] + [float(i) for i in self.integers[:]]
+        else:
+            self.values = self.reals[:]
         return self.values
 
 
@@ -319,29 +336,36 @@ class Master:
                         f"(variables: {names}): {log} [{failure}]")
 
     def _call(self, instance: FmuInstance, call: str, variables, time: float, action, *arguments):
-        """``action(*arguments)``; a failed FMI call in it becomes a _Failure naming instance, call and time."""
+        """``action(*arguments)``; a failed FMI call in it becomes a _Failure naming instance, call and time.
+
+        For the calls outside the stepping loop; in it, readers, setters and
+        doStep raise _CallFailed, which :meth:`run` turns into the same _Failure.
+        """
         try:
             return action(*arguments)
+        except _CallFailed as failed:
+            raise self._failure(failed.instance, failed.call, failed.variables, time, failed) from failed
         except FMICallException as failure:
             raise self._failure(instance, call, variables, time, failure) from failure
 
     def _exchange(self, time: float) -> None:
+        """Set the input signals that changed, then carry out every level's reads and sets."""
         for k, (setter, functions) in enumerate(self._inputs):
             values = [f(time) for f in functions]
             if values != self._inputs_set[k]:
-                self._call(setter.target, "fmi2SetReal", setter.wires, time, setter.set, values)
+                setter.set(values)
                 self._inputs_set[k] = values
         for level in self._levels:
             for reader in level.readers:
-                self._call(reader.instance, "fmi2GetReal", reader.names, time, reader.read)
+                reader.read()
             for gather, setter in level.setters:
-                self._call(setter.target, "fmi2SetReal", setter.wires, time, setter.set, gather())
+                setter.set(gather())
 
-    def _record(self, time: float) -> list[float]:
-        """The row of the communication point just exchanged (reading the instances not read in it)."""
+    def _record(self) -> list[float]:
+        """The outputs of the communication point just exchanged (reading the instances not read in it)."""
         for recorder in self._recorded_late:
-            self._call(recorder.instance, "fmi2GetReal", recorder.names, time, recorder.read)
-        row = [time]
+            recorder.read()
+        row: list[float] = []
         for recorder in self._recorders.values():
             row += recorder.values
         return row
@@ -358,6 +382,7 @@ class Master:
         rows: list[list[float]] = []
         time = start_time
         self._inputs_set = [None] * len(self._inputs)  # start values may have changed the inputs: set all
+        exchange, record = self._exchange, self._record
         try:
             for instance in self.instances.values():
                 self._call(instance, "initialisation", [], time, lambda i=instance: i.initialize(start_time))
@@ -365,17 +390,21 @@ class Master:
                         for instance in self.instances.values()]
             for k in range(steps):
                 time = start_time + k * step
-                self._exchange(time)
+                exchange(time)
                 if k % every == 0:
-                    rows.append(self._record(time))
+                    rows.append([time] + record())
                 for instance, component, do_step in stepping:
                     status = do_step(component, time, step, 1)
-                    self._call(instance, "fmi2DoStep", [], time, _checked, "fmi2DoStep", status)
+                    if status > _WARNING:
+                        raise _CallFailed(instance, "fmi2DoStep", (), status)
                 if progress is not None:
                     progress((k + 1) / steps)
             time = start_time + steps * step
-            self._exchange(time)
-            rows.append(self._record(time))
+            exchange(time)
+            rows.append([time] + record())
+        except _CallFailed as failed:
+            failure = self._failure(failed.instance, failed.call, failed.variables, time, failed)
+            raise CosimulationError(str(failure), self._result(rows)) from failed
         except _Failure as failure:
             raise CosimulationError(str(failure), self._result(rows)) from failure.__cause__
         return self._result(rows)

@@ -43,6 +43,8 @@ import ctypes
 import json
 import math
 import sys
+import threading
+import weakref
 from typing import Any, Dict, List, NamedTuple
 
 from pythonfmu import Fmi2Slave, Integer, Real
@@ -62,6 +64,21 @@ def _first_non_finite(values) -> int | None:
     if _isfinite(sum(values)):
         return None
     return next((k for k, value in enumerate(values) if not _isfinite(value)), None)
+
+
+_new_slaves: Dict[int, "weakref.ref[FmuSlave]"] = {}
+"""The slave each thread created last and nobody claimed yet (thread id -> weak reference)."""
+
+
+def _claim_new_slave() -> "FmuSlave | None":
+    """The slave this thread created since the last claim, or None; for the FMI shim's direct calls.
+
+    The shim (``fmu_kit/shim/fmi2_shim.c``, "Direct calls") claims once before
+    it forwards fmi2Instantiate or fmi2Reset, discarding what is there, and
+    once after: what it gets is the slave pythonfmu created in that call.
+    """
+    reference = _new_slaves.pop(threading.get_ident(), None)
+    return None if reference is None else reference()
 
 
 class NoState(NamedTuple):
@@ -98,6 +115,7 @@ class FmuSlave(Fmi2Slave):
         for vr, v in enumerate(variables):
             self.register_variable(self._pythonfmu_variable(vr, v))
         self._pin_entry_namespace()
+        _new_slaves[threading.get_ident()] = weakref.ref(self)
 
     def _pin_entry_namespace(self) -> None:
         """Hold one reference to the globals of the pythonfmu entry module, never released.
@@ -219,7 +237,17 @@ class FmuSlave(Fmi2Slave):
             end = vrs[0] + len(vrs)
             if end <= len(values) and vrs == list(range(vrs[0], end)):
                 return values[vrs[0]:end]
-        return [values[vr] for vr in vrs]
+        try:
+            return [values[vr] for vr in vrs]
+        except IndexError:
+            self._unknown_reference(vrs, "0 is returned for it")
+            return [values[vr] if vr < len(values) else 0 for vr in vrs]
+
+    def _unknown_reference(self, vrs, consequence: str) -> None:
+        """Log the error of the first value reference in ``vrs`` that names no variable."""
+        unknown = next(vr for vr in vrs if not 0 <= vr < len(self.values))
+        self.error(f"{self.instance_name}: value reference {unknown} names no variable of this FMU "
+                   f"(its value references are 0 to {len(self.values) - 1}); {consequence}")
 
     get_integer = get_real
 
@@ -239,6 +267,9 @@ class FmuSlave(Fmi2Slave):
             return
         variables = self.VARIABLES
         for vr, value in zip(vrs, values):
+            if not 0 <= vr < len(store):
+                self._unknown_reference([vr], f"the value {value!r} is ignored")
+                continue
             if self._input[vr]:
                 pass
             elif self._parameter[vr]:

@@ -213,6 +213,19 @@ def test_normal_run(make):
     assert not inst.texts()  # nothing logged: loggingOn off and no problems
 
 
+def test_a_plain_pythonfmu_slave_is_forwarded(make):
+    """Direct calls (the shim's "Direct calls") are for fmu_kit slaves only; tests/test_direct_calls.py."""
+    from track_fmu.track_module_fmu import TrackModuleSlave
+
+    stale = TrackModuleSlave(instance_name="stale")  # an fmu_kit slave of this thread, never claimed
+    inst = make(logging_on=True)
+    inst.init(u=1.5)
+    inst.slave.doStep(0.0, 0.1)
+    assert inst.y() == 3.0
+    assert not any("directly" in text for text in inst.texts())
+    assert stale.values  # still alive: the instance could have taken it
+
+
 def test_simulate_fmu(probe_fmu):
     result = fmpy.simulate_fmu(str(probe_fmu), stop_time=1.0, output_interval=0.25,
                                start_values={"u": 2.0})

@@ -14,6 +14,9 @@ since shared machines are noisy):
   and driven as the vehicle, the least the vehicle's exchange can cost;
 - the vehicle system (``TrackedVehicle.ssp``, brake-steer), microseconds per
   step, and its ratio to the floor;
+- the same with every FMI call forwarded to pythonfmu's layer
+  (``FMU_KIT_SHIM_FORWARD_ALL=1``), which shows what the shim's direct calls
+  to the slaves save (``fmu_kit/shim/fmi2_shim.c``, "Direct calls");
 - the force law alone (:meth:`track_fmu.track.Track.respond`) at n = 5 and 10;
 - the same FMU shells stepped in-process without FMI (the Python objects
   called directly, with the master's exchange order), the lower bound, and
@@ -37,6 +40,7 @@ Per-step figures come from the difference of two run lengths, so the set-up
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import tempfile
@@ -111,6 +115,17 @@ def hollow_system(work: Path) -> Path:
 
 def _scenario_run(ssp: Path, scenario: Scenario, step: float):
     return lambda steps: run_scenario(scenario, ssp, step=step, stop_time=steps * step)
+
+
+def _forwarded(run):
+    """``run`` with every FMI call of the FMUs instantiated in it forwarded to pythonfmu (no direct calls)."""
+    def forwarded(steps):
+        os.environ["FMU_KIT_SHIM_FORWARD_ALL"] = "1"
+        try:
+            run(steps)
+        finally:
+            del os.environ["FMU_KIT_SHIM_FORWARD_ALL"]
+    return forwarded
 
 
 def _floor_run(ssp: Path, step: float):
@@ -227,6 +242,7 @@ def main(argv=None) -> int:
             "hollow": _scenario_run(hollow_ssp, scenario, step),
             "libcosim, hollow": lambda steps: run_libcosim(hollow_ssp, start, inputs, steps * step, step),
             "system": _scenario_run(ssp, scenario, step),
+            "system, forwarded": _forwarded(_scenario_run(ssp, scenario, step)),
             "in-process": _in_process_run(ssp, scenario, step),
             "libcosim": lambda steps: run_libcosim(ssp, start, inputs, steps * step, step),
             "ecos": lambda steps: run_ecos(ssp, start, inputs, steps * step, step),
@@ -237,6 +253,9 @@ def main(argv=None) -> int:
     print(f"vehicle's FMI exchange, no physics        {1e6 * hollow:9.1f} us/step   {hollow / floor:5.2f} x floor"
           "   (hollow FMUs: the same variables and calls)")
     print(f"vehicle system (4 FMUs, brake-steer)      {1e6 * system:9.1f} us/step   {system / floor:5.2f} x floor")
+    forwarded = measured["system, forwarded"]
+    print(f"the same, every FMI call forwarded        {1e6 * forwarded:9.1f} us/step   {forwarded / floor:5.2f} x floor"
+          f"   (direct calls save {100 * (1 - system / forwarded):.0f} %)")
     print(f"same shells in-process, no FMI            {1e6 * in_process:9.1f} us/step   "
           f"FMU system {system / in_process:5.2f} x in-process")
     for n in (5, 10):

@@ -33,6 +33,10 @@
  *
  *  4. A safe process exit (see "pythonfmu's exit-time use-after-free").
  *
+ *  5. Direct calls (see "Direct calls" below): fmi2GetReal, fmi2GetInteger,
+ *     fmi2SetReal, fmi2SetInteger and fmi2DoStep of an fmu_kit slave go
+ *     straight to its Python methods, without pythonfmu's per-call layer.
+ *
  * Who owns the interpreter
  * ------------------------
  * Left alone, pythonfmu 0.7.0 initialises Python on first fmi2Instantiate:
@@ -89,6 +93,36 @@
  * once, through the proper path, and is null when the C++ destructor and
  * onLibraryUnload look at it later.
  *
+ * Direct calls
+ * ------------
+ * A forwarded fmi2GetReal costs 2-4 us, most of it in pythonfmu 0.7.0's C++
+ * layer: it builds its arguments with Py_BuildValue per value, looks the
+ * method up by a C string, and drains the log queue through four freshly
+ * built attribute names, in every call; the Python method itself costs
+ * about 1 us.  For the five calls a co-simulation master makes at every
+ * step the shim therefore calls the slave's Python methods itself
+ * (get_real, get_integer, set_real, set_integer, do_step), with the same
+ * arguments pythonfmu would pass, through the Python C-API looked up in the
+ * process (dlsym, so the shim stays independent of the Python version).
+ *
+ * The shim needs the Python object for that.  fmu_kit.slave.FmuSlave
+ * records each new slave per thread, and fmu_kit.slave._claim_new_slave()
+ * hands it over: the shim claims once before forwarding fmi2Instantiate
+ * (discarding anything older) and once after, so the object claimed is the
+ * one pythonfmu created in that call, on that thread.  A slave of another
+ * kind is never recorded, and its instance simply forwards every call.
+ * fmi2Reset (which makes pythonfmu create a new object) claims again.
+ *
+ * Everything else stays pythonfmu's: when a direct call leaves messages in
+ * the slave's log queue, the shim forwards an empty fmi2SetReal (a no-op
+ * for every fmu_kit slave), whose end drains the queue through pythonfmu's
+ * own logging, into inner_logger and the call's status.  A Python exception
+ * escaping a direct call (which fmu_kit slaves never let happen) is logged
+ * and gives fmi2Fatal, as it would through pythonfmu.  fmi2GetRealStatus
+ * (fmi2LastSuccessfulTime) is answered from the direct steps.  Setting the
+ * environment variable FMU_KIT_SHIM_FORWARD_ALL=1 before fmi2Instantiate
+ * forwards every call (for comparisons).
+ *
  * Build: cc -O2 -Wall -Wextra -fPIC -shared fmi2_shim.c -o <id>.so -ldl
  */
 
@@ -97,6 +131,7 @@
 #include <dlfcn.h>
 #include <limits.h>
 #include <pthread.h>
+#include <stddef.h>
 #include <stdarg.h>
 #include <stdint.h>
 #include <stdio.h>
@@ -141,6 +176,7 @@ typedef struct {
    the interpreter if pythonfmu had ever initialised it. */
 static InnerApi inner;
 static int inner_loaded;
+static int python_resolved; /* resolve_python() has run (under load_lock) */
 
 /* The inner library's finalizePythonInterpreter (NULL if it has none), called
    by release_inner_py_state() at exit; see the top comment. */
@@ -210,6 +246,14 @@ typedef struct {
 
     /* Highest status logged by the inner library during the current call. */
     fmi2Status call_status;
+
+    /* Direct calls (see the top comment): the slave's Python object and its
+       log queue (strong references; NULL: every call is forwarded), and the
+       end of the last direct step, for fmi2LastSuccessfulTime. */
+    void *slave;
+    void *log_queue;
+    int stepped_directly;
+    fmi2Real last_successful_time;
 } Shim;
 
 /* Wrapper around pythonfmu's FMU state that remembers the shim state it was
@@ -408,6 +452,257 @@ static fmi2Status finish_call(Shim *s, fmi2Status inner_status, unsigned on_ok,
     else if (status <= fmi2Warning && on_ok != KEEP_STATE)
         s->state = (ShimState)on_ok;
     return status;
+}
+
+/* ------------------------------------------------------------------------ */
+/* Direct calls to an fmu_kit slave (see "Direct calls" in the top comment)  */
+/* ------------------------------------------------------------------------ */
+
+typedef void PyObj; /* PyObject, used only through the functions below */
+
+/* The Python C-API functions the direct calls use, looked up in the process
+   once Python is there.  X-macro: (return type, name, parameter list). */
+#define PYTHON_FUNCTIONS(X)                                                   \
+    X(int, PyGILState_Ensure, (void))                                         \
+    X(void, PyGILState_Release, (int))                                        \
+    X(PyObj *, PyUnicode_InternFromString, (const char *))                    \
+    X(PyObj *, PyImport_GetModuleDict, (void))                                \
+    X(PyObj *, PyDict_GetItemString, (PyObj *, const char *))                 \
+    X(PyObj *, PyObject_CallMethodObjArgs, (PyObj *, PyObj *, ...))           \
+    X(PyObj *, PyList_New, (ptrdiff_t))                                       \
+    X(int, PyList_SetItem, (PyObj *, ptrdiff_t, PyObj *))                     \
+    X(PyObj *, PyList_GetItem, (PyObj *, ptrdiff_t))                          \
+    X(ptrdiff_t, PyList_Size, (PyObj *))                                      \
+    X(PyObj *, PyLong_FromUnsignedLong, (unsigned long))                      \
+    X(PyObj *, PyLong_FromLong, (long))                                       \
+    X(long, PyLong_AsLong, (PyObj *))                                         \
+    X(PyObj *, PyFloat_FromDouble, (double))                                  \
+    X(double, PyFloat_AsDouble, (PyObj *))                                    \
+    X(int, PyObject_IsTrue, (PyObj *))                                        \
+    X(PyObj *, PyErr_Occurred, (void))                                        \
+    X(void, PyErr_Fetch, (PyObj **, PyObj **, PyObj **))                      \
+    X(void, PyErr_Clear, (void))                                              \
+    X(PyObj *, PyObject_Repr, (PyObj *))                                      \
+    X(const char *, PyUnicode_AsUTF8, (PyObj *))                              \
+    X(void, Py_DecRef, (PyObj *))
+
+static struct {
+#define DECLARE_PYTHON_POINTER(type, name, parameters) type (*name) parameters;
+    PYTHON_FUNCTIONS(DECLARE_PYTHON_POINTER)
+#undef DECLARE_PYTHON_POINTER
+    PyObj *none;
+    /* Interned method names. */
+    PyObj *claim_new_slave, *get_log_queue, *get_real, *get_integer, *set_real,
+          *set_integer, *do_step;
+} py;
+static int py_ready; /* py is complete: direct calls are possible */
+
+/* Looks up the C-API and interns the method names; called once, with
+   load_lock held, after Python is initialised.  Leaves py_ready 0 when
+   anything is missing (every call is then forwarded, as before). */
+static void resolve_python(void)
+{
+    int gil;
+#define RESOLVE_PYTHON(type, name, parameters)                                \
+    *(void **)(&py.name) = dlsym(RTLD_DEFAULT, #name);                        \
+    if (py.name == NULL)                                                      \
+        return;
+    PYTHON_FUNCTIONS(RESOLVE_PYTHON)
+#undef RESOLVE_PYTHON
+    py.none = dlsym(RTLD_DEFAULT, "_Py_NoneStruct");
+    if (py.none == NULL)
+        return;
+    gil = py.PyGILState_Ensure();
+    py.claim_new_slave = py.PyUnicode_InternFromString("_claim_new_slave");
+    py.get_log_queue = py.PyUnicode_InternFromString("_get_log_queue");
+    py.get_real = py.PyUnicode_InternFromString("get_real");
+    py.get_integer = py.PyUnicode_InternFromString("get_integer");
+    py.set_real = py.PyUnicode_InternFromString("set_real");
+    py.set_integer = py.PyUnicode_InternFromString("set_integer");
+    py.do_step = py.PyUnicode_InternFromString("do_step");
+    py_ready = py.claim_new_slave && py.get_log_queue && py.get_real && py.get_integer
+               && py.set_real && py.set_integer && py.do_step;
+    py.PyErr_Clear();
+    py.PyGILState_Release(gil);
+}
+
+static void py_release(PyObj *object)
+{
+    if (object != NULL)
+        py.Py_DecRef(object);
+}
+
+/* fmu_kit.slave._claim_new_slave(): the slave this thread created since the
+   last claim (a new reference), or NULL (none, or no fmu_kit in the process).
+   Call with the GIL held; leaves no Python error set. */
+static PyObj *claim_new_slave(void)
+{
+    PyObj *module = py.PyDict_GetItemString(py.PyImport_GetModuleDict(), "fmu_kit.slave");
+    PyObj *slave = module ? py.PyObject_CallMethodObjArgs(module, py.claim_new_slave, NULL)
+                          : NULL;
+    py.PyErr_Clear();
+    if (slave == py.none) {
+        py_release(slave);
+        slave = NULL;
+    }
+    return slave;
+}
+
+/* Drops the instance's references to its slave (GIL taken here). */
+static void release_slave(Shim *s)
+{
+    int gil;
+    if (s->slave == NULL)
+        return;
+    gil = py.PyGILState_Ensure();
+    py_release(s->slave);
+    py_release(s->log_queue);
+    py.PyGILState_Release(gil);
+    s->slave = s->log_queue = NULL;
+}
+
+/* Discards an unclaimed slave of this thread before a forwarded call that
+   creates one (fmi2Instantiate, fmi2Reset). */
+static void forget_new_slave(void)
+{
+    int gil;
+    if (!py_ready)
+        return;
+    gil = py.PyGILState_Ensure();
+    py_release(claim_new_slave());
+    py.PyGILState_Release(gil);
+}
+
+/* After a forwarded fmi2Instantiate or fmi2Reset (`fn`): takes the slave that
+   call created, unless FMU_KIT_SHIM_FORWARD_ALL is set, and says so in an
+   fmi2OK message (logged if the host asked for logging). */
+static void take_new_slave(Shim *s, const char *fn)
+{
+    const char *forward_all = getenv("FMU_KIT_SHIM_FORWARD_ALL");
+    PyObj *slave, *queue = NULL;
+    int gil;
+    release_slave(s);
+    s->stepped_directly = 0;
+    if (!py_ready)
+        return;
+    gil = py.PyGILState_Ensure();
+    slave = claim_new_slave();
+    if (slave != NULL)
+        queue = py.PyObject_CallMethodObjArgs(slave, py.get_log_queue, NULL);
+    py.PyErr_Clear();
+    if (queue == NULL || (forward_all != NULL && strcmp(forward_all, "1") == 0)) {
+        py_release(queue);
+        py_release(slave);
+    } else {
+        s->slave = slave;
+        s->log_queue = queue;
+    }
+    py.PyGILState_Release(gil);
+    if (s->slave != NULL)
+        shim_log(s, fmi2OK, "%s: fmi2GetReal, fmi2GetInteger, fmi2SetReal, fmi2SetInteger and "
+                 "fmi2DoStep call the fmu_kit slave directly", fn);
+}
+
+/* A list of n Python ints (value references or fmi2Integer values) or floats,
+   NULL with a Python error set if it cannot be made. */
+static PyObj *py_list(size_t n, const fmi2ValueReference *refs, const fmi2Integer *integers,
+                      const fmi2Real *reals)
+{
+    PyObj *list = py.PyList_New((ptrdiff_t)n);
+    size_t i;
+    for (i = 0; list != NULL && i < n; i++) {
+        PyObj *item = refs ? py.PyLong_FromUnsignedLong(refs[i])
+                    : integers ? py.PyLong_FromLong(integers[i])
+                    : py.PyFloat_FromDouble(reals[i]);
+        if (item == NULL || py.PyList_SetItem(list, (ptrdiff_t)i, item) != 0) {
+            py_release(list);
+            list = NULL;
+        }
+    }
+    return list;
+}
+
+/* Ends a direct call, with the GIL held: a Python error (there should be
+   none) is logged as fatal; messages the slave logged are noted.  Releases
+   the GIL, then has pythonfmu deliver those messages (see the top comment),
+   which raises s->call_status as in a forwarded call. */
+static void end_direct_call(Shim *s, const char *fn, int gil)
+{
+    int logged = py.PyList_Size(s->log_queue) > 0;
+    if (py.PyErr_Occurred() != NULL) {
+        PyObj *type = NULL, *value = NULL, *traceback = NULL, *text;
+        const char *utf8;
+        py.PyErr_Fetch(&type, &value, &traceback);
+        text = py.PyObject_Repr(value ? value : type);
+        utf8 = text ? py.PyUnicode_AsUTF8(text) : NULL;
+        shim_log(s, fmi2Fatal, "%s: the slave raised %s", fn, utf8 ? utf8 : "an exception");
+        s->call_status = fmi2Fatal;
+        py_release(text);
+        py_release(type);
+        py_release(value);
+        py_release(traceback);
+        py.PyErr_Clear();
+    }
+    py.PyGILState_Release(gil);
+    if (logged)
+        inner.SetReal(s->inner, NULL, 0, NULL);
+}
+
+/* get_real / get_integer: fills `reals` or `integers` (one of them NULL). */
+static void direct_get(Shim *s, const char *fn, PyObj *method, const fmi2ValueReference vr[],
+                       size_t nvr, fmi2Real reals[], fmi2Integer integers[])
+{
+    int gil = py.PyGILState_Ensure();
+    PyObj *refs = py_list(nvr, vr, NULL, NULL);
+    PyObj *result = refs ? py.PyObject_CallMethodObjArgs(s->slave, method, refs, NULL) : NULL;
+    size_t i;
+    py_release(refs);
+    if (result != NULL && py.PyList_Size(result) >= (ptrdiff_t)nvr) {
+        for (i = 0; i < nvr && py.PyErr_Occurred() == NULL; i++) {
+            PyObj *item = py.PyList_GetItem(result, (ptrdiff_t)i);
+            if (reals != NULL)
+                reals[i] = py.PyFloat_AsDouble(item);
+            else
+                integers[i] = (fmi2Integer)py.PyLong_AsLong(item);
+        }
+    } else if (result != NULL && py.PyErr_Occurred() == NULL) {
+        shim_log(s, fmi2Fatal, "%s: the slave returned fewer than %zu values", fn, nvr);
+        s->call_status = fmi2Fatal;
+    }
+    py_release(result);
+    end_direct_call(s, fn, gil);
+}
+
+/* set_real / set_integer of `reals` or `integers` (one of them NULL). */
+static void direct_set(Shim *s, const char *fn, PyObj *method, const fmi2ValueReference vr[],
+                       size_t nvr, const fmi2Real reals[], const fmi2Integer integers[])
+{
+    int gil = py.PyGILState_Ensure();
+    PyObj *refs = py_list(nvr, vr, NULL, NULL);
+    PyObj *values = refs ? py_list(nvr, NULL, integers, reals) : NULL;
+    PyObj *result = values ? py.PyObject_CallMethodObjArgs(s->slave, method, refs, values, NULL)
+                           : NULL;
+    py_release(refs);
+    py_release(values);
+    py_release(result);
+    end_direct_call(s, fn, gil);
+}
+
+/* do_step: fmi2OK if it returned True, fmi2Discard if False (as pythonfmu). */
+static fmi2Status direct_step(Shim *s, fmi2Real time, fmi2Real step)
+{
+    int gil = py.PyGILState_Ensure();
+    PyObj *t = py.PyFloat_FromDouble(time), *h = py.PyFloat_FromDouble(step);
+    PyObj *result = t && h ? py.PyObject_CallMethodObjArgs(s->slave, py.do_step, t, h, NULL)
+                           : NULL;
+    int done = result ? py.PyObject_IsTrue(result) : 0;
+    py_release(t);
+    py_release(h);
+    py_release(result);
+    end_direct_call(s, "fmi2DoStep", gil);
+    s->stepped_directly = 1;
+    s->last_successful_time = done > 0 ? time + step : time;
+    return done > 0 ? fmi2OK : fmi2Discard;
 }
 
 /* ------------------------------------------------------------------------ */
@@ -721,6 +1016,10 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     pthread_mutex_lock(&load_lock);
     ready = inner_loaded || (ensure_python(functions, instanceName, resources)
                              && load_inner(functions, instanceName, dir));
+    if (ready && !python_resolved) {
+        resolve_python();
+        python_resolved = 1;
+    }
     pthread_mutex_unlock(&load_lock);
     if (!ready)
         return NULL;
@@ -749,15 +1048,18 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
        already decoded path so that other escapes and spellings work too. */
     snprintf(resource_uri, sizeof resource_uri, "file://%s", resources);
     s->call_status = fmi2OK;
+    forget_new_slave();
     /* loggingOn = true: pythonfmu drops every message, even fatal ones, when
        logging is off; the shim filters for the host itself. */
     s->inner = inner.Instantiate(instanceName, fmuType, fmuGUID, resource_uri,
                                  &s->inner_callbacks, visible, fmi2True);
     if (s->inner == NULL) {
         /* pythonfmu has logged the Python error (through inner_logger). */
+        forget_new_slave();
         free_shim(s);
         return NULL;
     }
+    take_new_slave(s, "fmi2Instantiate");
     return s;
 }
 
@@ -766,6 +1068,7 @@ void fmi2FreeInstance(fmi2Component c)
     Shim *s = (Shim *)c;
     if (s == NULL)
         return;
+    release_slave(s);
     if (s->inner_fatal) {
         /* pythonfmu 0.7.0's handle_py_exception() already released the
            instance's Python objects (cleanPyObject) without clearing the
@@ -840,29 +1143,54 @@ fmi2Status fmi2Terminate(fmi2Component c)
 fmi2Status fmi2Reset(fmi2Component c)
 {
     /* pythonfmu re-creates the Python slave object (start values again). */
+    fmi2Status status;
     GUARD("fmi2Reset", MASK_SETTABLE);
-    return FORWARD(Reset(s->inner), ST_INSTANTIATED, KEEP_STATE);
+    forget_new_slave();
+    status = FORWARD(Reset(s->inner), ST_INSTANTIATED, KEEP_STATE);
+    take_new_slave(s, "fmi2Reset");
+    return status;
 }
 
-/* fmi2Get/Set{Real,Integer,Boolean,String}: identical apart from the types. */
-#define DEFINE_VALUE_ACCESS(Name, ValueType, allowed)                               \
-    fmi2Status fmi2##Name(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, \
-                          ValueType value[])                                        \
-    {                                                                               \
+/* fmi2Get/Set{Real,Integer,Boolean,String}: identical apart from the types.
+   The Real and Integer ones call an instance's slave directly when it has
+   one (see the top comment): `direct` is that call. */
+#define VALUE_ACCESS_CHECKS(Name, allowed)                                          \
         GUARD("fmi2" #Name, allowed);                                               \
         if (nvr > 0) {                                                              \
             REQUIRE("fmi2" #Name, vr);                                              \
             REQUIRE("fmi2" #Name, value);                                           \
-        }                                                                           \
+        }
+
+#define DEFINE_VALUE_ACCESS(Name, ValueType, allowed)                               \
+    fmi2Status fmi2##Name(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, \
+                          ValueType value[])                                        \
+    {                                                                               \
+        VALUE_ACCESS_CHECKS(Name, allowed)                                          \
         return FORWARD(Name(s->inner, vr, nvr, value), KEEP_STATE, KEEP_STATE);     \
     }
 
-DEFINE_VALUE_ACCESS(GetReal,    fmi2Real,          MASK_GET)
-DEFINE_VALUE_ACCESS(GetInteger, fmi2Integer,       MASK_GET)
+#define DEFINE_DIRECT_VALUE_ACCESS(Name, ValueType, allowed, direct)                \
+    fmi2Status fmi2##Name(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, \
+                          ValueType value[])                                        \
+    {                                                                               \
+        VALUE_ACCESS_CHECKS(Name, allowed)                                          \
+        if (s->slave == NULL)                                                       \
+            return FORWARD(Name(s->inner, vr, nvr, value), KEEP_STATE, KEEP_STATE); \
+        s->call_status = fmi2OK;                                                    \
+        direct;                                                                     \
+        return finish_call(s, fmi2OK, KEEP_STATE, KEEP_STATE);                      \
+    }
+
+DEFINE_DIRECT_VALUE_ACCESS(GetReal,    fmi2Real,          MASK_GET,
+                           direct_get(s, "fmi2GetReal", py.get_real, vr, nvr, value, NULL))
+DEFINE_DIRECT_VALUE_ACCESS(GetInteger, fmi2Integer,       MASK_GET,
+                           direct_get(s, "fmi2GetInteger", py.get_integer, vr, nvr, NULL, value))
+DEFINE_DIRECT_VALUE_ACCESS(SetReal,    const fmi2Real,    MASK_SET,
+                           direct_set(s, "fmi2SetReal", py.set_real, vr, nvr, value, NULL))
+DEFINE_DIRECT_VALUE_ACCESS(SetInteger, const fmi2Integer, MASK_SET,
+                           direct_set(s, "fmi2SetInteger", py.set_integer, vr, nvr, NULL, value))
 DEFINE_VALUE_ACCESS(GetBoolean, fmi2Boolean,       MASK_GET)
 DEFINE_VALUE_ACCESS(GetString,  fmi2String,        MASK_GET)
-DEFINE_VALUE_ACCESS(SetReal,    const fmi2Real,    MASK_SET)
-DEFINE_VALUE_ACCESS(SetInteger, const fmi2Integer, MASK_SET)
 DEFINE_VALUE_ACCESS(SetBoolean, const fmi2Boolean, MASK_SET)
 DEFINE_VALUE_ACCESS(SetString,  const fmi2String,  MASK_SET)
 
@@ -1041,6 +1369,11 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     GUARD("fmi2DoStep", ST_STEP_COMPLETE);
     /* Python do_step returning False gives fmi2Discard (-> stepFailed); with
        an error logged during the step it becomes fmi2Error (-> error). */
+    if (s->slave != NULL) {
+        s->call_status = fmi2OK;
+        return finish_call(s, direct_step(s, currentCommunicationPoint, communicationStepSize),
+                           ST_STEP_COMPLETE, ST_STEP_FAILED);
+    }
     return FORWARD(DoStep(s->inner, currentCommunicationPoint, communicationStepSize,
                           noSetFMUStatePriorToCurrentPoint),
                    ST_STEP_COMPLETE, ST_STEP_FAILED);
@@ -1063,10 +1396,22 @@ fmi2Status fmi2CancelStep(fmi2Component c)
     }
 
 DEFINE_STATUS_INQUIRY(GetStatus,        fmi2Status)
-DEFINE_STATUS_INQUIRY(GetRealStatus,    fmi2Real)
 DEFINE_STATUS_INQUIRY(GetIntegerStatus, fmi2Integer)
 DEFINE_STATUS_INQUIRY(GetBooleanStatus, fmi2Boolean)
 DEFINE_STATUS_INQUIRY(GetStringStatus,  fmi2String)
+
+/* pythonfmu's layer keeps fmi2LastSuccessfulTime at its doStep; after direct
+   steps the shim knows it instead. */
+fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Real *value)
+{
+    GUARD("fmi2GetRealStatus", MASK_GET_STATUS);
+    REQUIRE("fmi2GetRealStatus", value);
+    if (s->stepped_directly && kind == fmi2LastSuccessfulTime) {
+        *value = s->last_successful_time;
+        return fmi2OK;
+    }
+    return FORWARD(GetRealStatus(s->inner, kind, value), KEEP_STATE, KEEP_STATE);
+}
 
 /* ------------------------------------------------------------------------ */
 /* FMI 2.0 functions: Model Exchange only (not supported)                    */

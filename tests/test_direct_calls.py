@@ -1,0 +1,133 @@
+"""The shim's direct calls to fmu_kit slaves (``fmu_kit/shim/fmi2_shim.c``, "Direct calls").
+
+fmi2GetReal, fmi2GetInteger, fmi2SetReal, fmi2SetInteger and fmi2DoStep of an
+fmu_kit FMU call the slave's Python methods from the shim instead of through
+pythonfmu's layer.  They must be taken, be switched off by
+``FMU_KIT_SHIM_FORWARD_ALL=1``, and give exactly what the forwarded calls give:
+values, statuses, messages, the state after fmi2Reset, fmi2LastSuccessfulTime.
+Each comparison runs the real FMUs both ways, in this process, through fmpy.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import gc
+
+import numpy as np
+import pytest
+from fmpy.fmi2 import fmi2LastSuccessfulTime
+
+from fmu_kit.slave import FmuSlave
+from vehicle_fmus.scenario import load, run_scenario
+
+DIRECT = "call the fmu_kit slave directly"
+OK, ERROR, FATAL = 0, 3, 4
+
+
+@pytest.fixture(params=["direct", "forwarded"])
+def path(request, monkeypatch):
+    """Each test once with direct calls and once with every call forwarded to pythonfmu."""
+    if request.param == "forwarded":
+        monkeypatch.setenv("FMU_KIT_SHIM_FORWARD_ALL", "1")
+    else:
+        monkeypatch.delenv("FMU_KIT_SHIM_FORWARD_ALL", raising=False)
+    return request.param
+
+
+@pytest.fixture
+def track(track_fmu, path):
+    """An initialised TrackModule instance with logging on, freed after the test."""
+    instance = track_fmu.instantiate("track", logging_on=True)
+    instance.initialize(0.0)
+    yield instance
+    instance.slave.fmi2FreeInstance(instance.slave.component)
+
+
+def _texts(instance) -> list[str]:
+    return [text for _, _, text in instance.messages]
+
+
+def test_direct_calls_are_taken_unless_switched_off(track, path):
+    said = [text for text in _texts(track) if DIRECT in text]
+    if path == "direct":
+        assert said == ["fmi2Instantiate: fmi2GetReal, fmi2GetInteger, fmi2SetReal, fmi2SetInteger and "
+                        "fmi2DoStep " + DIRECT]
+    else:
+        assert said == []
+
+
+def test_runs_are_bit_identical_both_ways(built_fmus, monkeypatch):
+    ssp = built_fmus["TrackedVehicle"]
+    rows = {}
+    for forward_all in ("0", "1"):
+        monkeypatch.setenv("FMU_KIT_SHIM_FORWARD_ALL", forward_all)
+        result = run_scenario(load("brake-steer"), ssp, step=0.01, stop_time=3.0)
+        rows[forward_all] = result.rows
+    assert rows["0"].shape == rows["1"].shape and rows["0"].shape[0] == 301
+    assert np.array_equal(rows["0"], rows["1"])  # same calls, same order: the same bits
+
+
+def test_statuses_and_messages_are_the_same_both_ways(track, path):
+    s = track.slave
+    vr = track.fmu.variables
+    refs = (ctypes.c_uint * 2)(vr["v_x"].valueReference, 9999)
+    values = (ctypes.c_double * 2)(3.0, 1.0)
+    assert s.dll.fmi2SetReal(s.component, refs, 1, values) == OK
+    read = (ctypes.c_double * 2)(7.0, 7.0)
+    assert s.dll.fmi2GetReal(s.component, refs, 1, read) == OK and read[0] == 3.0
+    nan = (ctypes.c_double * 1)(float("nan"))
+    assert s.dll.fmi2SetReal(s.component, refs, 1, nan) == ERROR
+    assert "input v_x = nan is not a finite number; keeping 3.0" in _texts(track)[-1]
+    assert s.dll.fmi2GetReal(s.component, refs, 2, read) == ERROR
+    assert read[:] == [3.0, 0.0]
+    assert _texts(track)[-1] == ("track: value reference 9999 names no variable of this FMU (its value "
+                                 f"references are 0 to {len(vr) - 1}); 0 is returned for it")
+
+
+def test_do_step_and_last_successful_time_both_ways(track, path):
+    s = track.slave
+    n_contact = (ctypes.c_uint * 1)(track.fmu.variables["n_contact"].valueReference)
+    count = (ctypes.c_int * 1)(-1)
+    assert s.dll.fmi2GetInteger(s.component, n_contact, 1, count) == OK and count[0] > 0
+    for k in range(3):
+        assert s.dll.fmi2DoStep(s.component, 0.01 * k, 0.01, 1) == OK
+    time = ctypes.c_double()
+    assert s.fmi2GetRealStatus(s.component, fmi2LastSuccessfulTime, ctypes.byref(time)) == OK
+    assert time.value == 0.01 * 2 + 0.01
+
+
+def test_reset_takes_the_new_slave(track_fmu, instantiate, path):
+    fresh = instantiate(track_fmu, "fresh")
+    fresh.initialize(0.0)
+    reset = track_fmu.instantiate("reset", logging_on=True)
+    try:
+        reset.initialize(0.0)
+        reset.set(v_x=2.0)
+        reset.step(0.0, 0.01)
+        reset.slave.reset()  # pythonfmu makes a new Python slave: start values again
+        assert (f"fmi2Reset: fmi2GetReal, fmi2GetInteger, fmi2SetReal, fmi2SetInteger and fmi2DoStep {DIRECT}"
+                in _texts(reset)) == (path == "direct")
+        reset.initialize(0.0)
+        names = [v.name for v in track_fmu.model_description.modelVariables if v.causality == "output"]
+        for instance in (fresh, reset):
+            instance.step(0.0, 0.01)
+        assert reset.get(*names) == fresh.get(*names)
+    finally:
+        reset.free()
+
+
+def test_an_exception_escaping_a_direct_call_is_fatal(track_fmu):
+    instance = track_fmu.instantiate("raising", logging_on=True)
+    instance.initialize(0.0)
+    slave, = [o for o in gc.get_objects() if isinstance(o, FmuSlave) and o.instance_name == "raising"]
+
+    def broken(vrs):
+        raise RuntimeError("a bug in get_real")
+    slave.get_real = broken  # the shim calls the object's attribute, as pythonfmu does
+    s = instance.slave
+    refs, values = (ctypes.c_uint * 1)(0), (ctypes.c_double * 1)()
+    assert s.dll.fmi2GetReal(s.component, refs, 1, values) == FATAL
+    assert _texts(instance)[-1] == "fmi2GetReal: the slave raised RuntimeError('a bug in get_real')"
+    assert s.dll.fmi2DoStep(s.component, 0.0, 0.01, 1) == FATAL  # a fatal instance can only be freed
+    s.fmi2FreeInstance(s.component)
+    assert not any("leaking" in text for text in _texts(instance))  # pythonfmu's instance was intact

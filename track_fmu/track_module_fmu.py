@@ -98,8 +98,6 @@ VARIABLES = (
              depends_on=_MOTION),
     Variable("e_y", OUTPUT, "Spin pole across the track (eq. 3.6; +-1e6 m when omega_z = 0)", "m",
              depends_on=_MOTION),
-    Variable("n_contact", OUTPUT, "Road wheels in contact (carrying load)", None, 0, INTEGER,
-             depends_on=_LOAD_AND_MOTION),
 ) + tuple(
     Variable(f"d{force}_d{velocity}", OUTPUT, f"Derivative of {force} with respect to {velocity} over one "
              "step, belt response included (docs/coupling.md)", unit, depends_on=_LOAD_AND_MOTION)
@@ -112,6 +110,10 @@ VARIABLES = (
     Variable(f"G_wheel[{q}]", OUTPUT, f"Normal load under road wheel {q} (1: front); 0 beyond n", "N",
              depends_on=_LOAD_AND_MOTION)
     for q in range(1, MAX_WHEELS + 1)
+) + (
+    # the Integer output last: the Real outputs are consecutive, read as one slice
+    Variable("n_contact", OUTPUT, "Road wheels in contact (carrying load)", None, 0, INTEGER,
+             depends_on=_LOAD_AND_MOTION),
 )
 
 
@@ -202,8 +204,8 @@ class TrackModuleSlave(FmuSlave):
             self.drive_mode == DRIVE_TORQUE)
         wheel_loads = r.wheel_loads + (0.0,) * (MAX_WHEELS - len(r.wheel_loads))
         return (r.F_L, r.F_T, r.M_z, r.x_G, r.C_G, v_belt / self.radius, v_belt,
-                r.F_L * self.radius, r.e_x, r.e_y, r.n_contact) + tuple(derivatives) + (
-                sprocket_admittance,) + wheel_loads
+                r.F_L * self.radius, r.e_x, r.e_y) + tuple(derivatives) + (
+                sprocket_admittance,) + wheel_loads + (r.n_contact,)
 
     def advance(self, step):
         """Start a new step: the belt speed now is its start, the drive torque now is held over it."""

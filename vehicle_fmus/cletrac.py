@@ -335,56 +335,25 @@ def step(p: CletracParameters, state: TransmissionState, M_engine: float, brake_
     omega_c0, delta0, twist_left0, twist_right0 = state
     now = _speeds(U_p, omega_c0, delta0)  # the Speeds order: brake left, brake right, shaft left, shaft right
     E = p.K_shaft * h + p.c_shaft
-
-    def shaft(twist0: float, omega_shaft: float, sprocket: Sprocket) -> tuple[float, float]:
-        """Torque at the step end for ``omega_shaft`` and its slope d(tau)/d(omega_shaft)."""
-        D = 1.0 + E * sprocket.admittance
-        tau = (p.K_shaft * twist0 + E * (omega_shaft / U_t - sprocket.omega
-                                         + sprocket.admittance * sprocket.reference_torque)) / D
-        return tau, E / (U_t * D)
-
-    tau_left0, q_left = shaft(twist_left0, now[2], left)
-    tau_right0, q_right = shaft(twist_right0, now[3], right)
+    tau_left0, q_left = _shaft_end_torque(p.K_shaft, U_t, E, twist_left0, now[2], left)
+    tau_right0, q_right = _shaft_end_torque(p.K_shaft, U_t, E, twist_right0, now[3], right)
     # Residuals R_c = J_c (omega_c1 - omega_c0)/h - Q_c, R_delta = J_b (delta_1 - delta_0)/h - Q_delta
     # at the start of the step, without the brakes; and their slopes without the brakes.
-    shafts_c = (tau_left0 + tau_right0) / U_t - p.U_m * M_engine
-    shafts_delta = U_p * (tau_left0 - tau_right0) / U_t
-    base_cc = p.J_c / h + (q_left + q_right) / U_t
-    base_cd = U_p * (q_left - q_right) / U_t
-    base_dd = p.J_b / h + U_p * U_p * (q_left + q_right) / U_t
-
-    def solve(pieces: tuple[int, int]) -> tuple[float, float]:
-        """Increments (d omega_c, d delta) that solve the equations on the given brake pieces."""
-        m_left, n_left = _brake_piece(brake_left, omega_s, pieces[0])
-        m_right, n_right = _brake_piece(brake_right, omega_s, pieces[1])
-        brake_l = m_left + n_left * now[0]
-        brake_r = m_right + n_right * now[1]
-        r_c = shafts_c - brake_l - brake_r
-        r_d = shafts_delta - brake_l + brake_r
-        a_cc = base_cc - n_left - n_right
-        a_cd = base_cd - n_left + n_right
-        a_dd = base_dd - n_left - n_right
-        det = a_cc * a_dd - a_cd * a_cd
-        return (a_cd * r_d - a_dd * r_c) / det, (a_cd * r_c - a_cc * r_d) / det
-
-    def pieces_of(increments: tuple[float, float]) -> tuple[int, int]:
-        drums = _speeds(U_p, omega_c0 + increments[0], delta0 + increments[1])
-        return _piece(drums[0], omega_s), _piece(drums[1], omega_s)
-
-    def violation(pieces: tuple[int, int], increments: tuple[float, float]) -> float:
-        drums = _speeds(U_p, omega_c0 + increments[0], delta0 + increments[1])
-        return (_violation(brake_left, omega_s, pieces[0], drums[0])
-                + _violation(brake_right, omega_s, pieces[1], drums[1]))
+    system = _BrakedSystem(
+        U_p, omega_s, omega_c0, delta0, brake_left, brake_right, now[0], now[1],
+        (tau_left0 + tau_right0) / U_t - p.U_m * M_engine, U_p * (tau_left0 - tau_right0) / U_t,
+        p.J_c / h + (q_left + q_right) / U_t, U_p * (q_left - q_right) / U_t,
+        p.J_b / h + U_p * U_p * (q_left + q_right) / U_t)
 
     tried: dict[tuple[int, int], tuple[float, tuple[float, float]]] = {}
-    pieces: tuple[int, int] | None = pieces_of((0.0, 0.0))
+    pieces: tuple[int, int] | None = system.pieces_of((0.0, 0.0))
     while pieces is not None:
-        increments = solve(pieces)
-        outside = violation(pieces, increments)
+        increments = system.solve(pieces)
+        outside = system.violation(pieces, increments)
         if outside == 0.0:
             break
         tried[pieces] = (outside, increments)
-        pieces = pieces_of(increments)  # Newton's next piece, unless it cycles
+        pieces = system.pieces_of(increments)  # Newton's next piece, unless it cycles
         if pieces in tried:
             pieces = next((other for other in _PIECES if other not in tried), None)
     else:
@@ -395,15 +364,68 @@ def step(p: CletracParameters, state: TransmissionState, M_engine: float, brake_
     tau_left1 = tau_left0 + q_left * (d_omega_c + U_p * d_delta)
     tau_right1 = tau_right0 + q_right * (d_omega_c - U_p * d_delta)
     end = _speeds(U_p, omega_c1, delta1)
-
-    def twist(twist0: float, omega_shaft: float, tau: float, sprocket: Sprocket) -> float:
-        omega_drive = sprocket.omega + sprocket.admittance * (tau - sprocket.reference_torque)
-        return twist0 + h * (omega_shaft / U_t - omega_drive)
-
     return StepResult(
-        TransmissionState(omega_c1, delta1, twist(twist_left0, end[2], tau_left1, left),
-                          twist(twist_right0, end[3], tau_right1, right)),
+        TransmissionState(omega_c1, delta1, _twist(h, U_t, twist_left0, end[2], tau_left1, left),
+                          _twist(h, U_t, twist_right0, end[3], tau_right1, right)),
         tau_left1, tau_right1)
+
+
+def _shaft_end_torque(K_shaft: float, U_t: float, E: float, twist0: float, omega_shaft: float,
+                      sprocket: Sprocket) -> tuple[float, float]:
+    """A drive shaft's torque at the step end for ``omega_shaft``, and its slope d(tau)/d(omega_shaft) (step)."""
+    D = 1.0 + E * sprocket.admittance
+    tau = (K_shaft * twist0 + E * (omega_shaft / U_t - sprocket.omega
+                                   + sprocket.admittance * sprocket.reference_torque)) / D
+    return tau, E / (U_t * D)
+
+
+def _twist(h: float, U_t: float, twist0: float, omega_shaft: float, tau: float, sprocket: Sprocket) -> float:
+    """A drive shaft's twist at the step end, with the sprocket's speed there (step)."""
+    omega_drive = sprocket.omega + sprocket.admittance * (tau - sprocket.reference_torque)
+    return twist0 + h * (omega_shaft / U_t - omega_drive)
+
+
+class _BrakedSystem:
+    """The two equations of :func:`step` in the increments ``(d omega_c, d delta)``, one piece at a time.
+
+    Without the brakes they are linear: residuals ``shafts_c, shafts_delta``
+    at zero increments and slopes ``base_cc, base_cd, base_dd``; each brake
+    adds its law ``m + n omega`` on the piece its drum is in.
+    """
+
+    def __init__(self, U_p: float, omega_s: float, omega_c0: float, delta0: float, brake_left: float,
+                 brake_right: float, drum_left0: float, drum_right0: float, shafts_c: float,
+                 shafts_delta: float, base_cc: float, base_cd: float, base_dd: float):
+        self.U_p, self.omega_s, self.omega_c0, self.delta0 = U_p, omega_s, omega_c0, delta0
+        self.brake_left, self.brake_right = brake_left, brake_right
+        self.drum_left0, self.drum_right0 = drum_left0, drum_right0
+        self.shafts_c, self.shafts_delta = shafts_c, shafts_delta
+        self.base_cc, self.base_cd, self.base_dd = base_cc, base_cd, base_dd
+
+    def solve(self, pieces: tuple[int, int]) -> tuple[float, float]:
+        """Increments (d omega_c, d delta) that solve the equations on the given brake pieces."""
+        m_left, n_left = _brake_piece(self.brake_left, self.omega_s, pieces[0])
+        m_right, n_right = _brake_piece(self.brake_right, self.omega_s, pieces[1])
+        brake_l = m_left + n_left * self.drum_left0
+        brake_r = m_right + n_right * self.drum_right0
+        r_c = self.shafts_c - brake_l - brake_r
+        r_d = self.shafts_delta - brake_l + brake_r
+        a_cc = self.base_cc - n_left - n_right
+        a_cd = self.base_cd - n_left + n_right
+        a_dd = self.base_dd - n_left - n_right
+        det = a_cc * a_dd - a_cd * a_cd
+        return (a_cd * r_d - a_dd * r_c) / det, (a_cd * r_c - a_cc * r_d) / det
+
+    def pieces_of(self, increments: tuple[float, float]) -> tuple[int, int]:
+        """The brake pieces the drums are in after ``increments``."""
+        drums = _speeds(self.U_p, self.omega_c0 + increments[0], self.delta0 + increments[1])
+        return _piece(drums[0], self.omega_s), _piece(drums[1], self.omega_s)
+
+    def violation(self, pieces: tuple[int, int], increments: tuple[float, float]) -> float:
+        """How far the drums after ``increments`` lie outside ``pieces`` (0: the root of those pieces)."""
+        drums = _speeds(self.U_p, self.omega_c0 + increments[0], self.delta0 + increments[1])
+        return (_violation(self.brake_left, self.omega_s, pieces[0], drums[0])
+                + _violation(self.brake_right, self.omega_s, pieces[1], drums[1]))
 
 
 class Inputs(NamedTuple):

@@ -106,12 +106,13 @@ def wheel_loads(
 
 def load_centre(positions: tuple[float, ...], loads: list[float]) -> float:
     """Where the normal load really acts, ``x_G = sum G_q x_q / sum G_q`` (0 if unloaded)."""
-    total = sum(loads)
+    total = moment = 0.0
+    for q in range(len(loads)):  # an index loop: unboxed floats in compiled code
+        g = loads[q]
+        total += g
+        moment += g * positions[q]
     if total <= 0.0:
         return 0.0
-    moment = 0.0
-    for g, x in zip(loads, positions):
-        moment += g * x
     return moment / total
 
 

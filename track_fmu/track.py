@@ -18,9 +18,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import NamedTuple, Sequence
 
-from .friction import ForceJacobian, damping_matrix, force_jacobian, ground_forces, spin_pole
+from .friction import ForceJacobian, GroundForces, damping_matrix, force_jacobian, ground_forces, spin_pole
 from .load_distribution import contact_positions, load_centre, load_centre_parameter, wheel_loads
 
 DRIVE_TORQUE = 0
@@ -124,22 +124,27 @@ class Track:
         """Wheel loads for G, M_pitch and the tension unloading dG (eqs. 3.1-3.2)."""
         return wheel_loads(self.positions, total_load, pitch_moment, end_unloading)
 
-    def friction(self, loads, v_x: float, v_y: float, omega_z: float, v_belt: float):
+    def friction(self, loads: Sequence[float], v_x: float, v_y: float, omega_z: float, v_belt: float
+                 ) -> GroundForces:
         """Ground forces (F_L, F_T, M_z) for given wheel loads (eqs. 3.3-3.4, 3.12-3.16)."""
         p = self.parameters
         return ground_forces(self.positions, loads, v_x, v_y, omega_z, v_belt, p.mu_L, p.mu_T, p.v_s)
 
-    def jacobian(self, loads, v_x: float, v_y: float, omega_z: float, v_belt: float) -> ForceJacobian:
+    def jacobian(self, loads: Sequence[float], v_x: float, v_y: float, omega_z: float, v_belt: float
+                 ) -> ForceJacobian:
         """d(F_L, F_T, M_z)/d(v_x, v_y, omega_z) at fixed wheel loads."""
         p = self.parameters
         return force_jacobian(self.positions, loads, v_x, v_y, omega_z, v_belt, p.mu_L, p.mu_T, p.v_s)
 
-    def damping(self, loads, v_x: float, v_y: float, omega_z: float, v_belt: float) -> ForceJacobian:
+    def damping(self, loads: Sequence[float], v_x: float, v_y: float, omega_z: float, v_belt: float
+                ) -> ForceJacobian:
         """Secant derivatives of (F_L, F_T, M_z): the friction law as a frozen damper."""
         p = self.parameters
         return damping_matrix(self.positions, loads, v_x, v_y, omega_z, v_belt, p.mu_L, p.mu_T, p.v_s)
 
-    def consistent_loads(self, v_x, v_y, omega_z, total_load, pitch_moment, v_belt, guess: float = 0.0):
+    def consistent_loads(self, v_x: float, v_y: float, omega_z: float, total_load: float,
+                         pitch_moment: float, v_belt: float, guess: float = 0.0
+                         ) -> tuple[list[float], GroundForces, float]:
         """Wheel loads, forces and dG solved together so that dG = |F_L| sin(alpha).
 
         Secant iteration on the residual ``r(dG) = |F_L(dG)| sin(alpha) - dG``,
@@ -181,7 +186,8 @@ class Track:
                                                   unloading_guess)
         return self._response(loads, forces, dG, v_x, v_y, omega_z, v_belt)
 
-    def _response(self, loads, forces, dG, v_x, v_y, omega_z, v_belt) -> TrackResponse:
+    def _response(self, loads: list[float], forces: GroundForces, dG: float, v_x: float, v_y: float,
+                  omega_z: float, v_belt: float) -> TrackResponse:
         x_load = load_centre(self.positions, loads)
         e_x, e_y = spin_pole(v_x, v_y, omega_z, v_belt)
         return TrackResponse(
@@ -191,7 +197,7 @@ class Track:
         )
 
 
-def _in_contact(loads) -> int:
+def _in_contact(loads: list[float]) -> int:
     """How many wheels carry load."""
     count = 0
     for g in loads:

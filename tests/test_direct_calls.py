@@ -84,6 +84,19 @@ def test_statuses_and_messages_are_the_same_both_ways(track, path):
                                  f"references are 0 to {len(vr) - 1}); 0 is returned for it")
 
 
+def test_an_unknown_value_reference_in_a_set_is_an_error(track_fmu, path):
+    instance = track_fmu.instantiate("setting", logging_on=True)
+    try:
+        s = instance.slave
+        refs = (ctypes.c_uint * 2)(track_fmu.variables["v_y"].valueReference, 9999)
+        assert s.dll.fmi2SetReal(s.component, refs, 2, (ctypes.c_double * 2)(0.25, 1.5)) == ERROR
+        assert _texts(instance)[-1].endswith("names no variable of this FMU (its value references are 0 to "
+                                             f"{len(track_fmu.variables) - 1}); the value 1.5 is ignored")
+        assert instance.get("v_y") == [0.25]  # the known one is set
+    finally:
+        s.fmi2FreeInstance(s.component)
+
+
 def test_do_step_and_last_successful_time_both_ways(track, path):
     s = track.slave
     n_contact = (ctypes.c_uint * 1)(track.fmu.variables["n_contact"].valueReference)

@@ -136,11 +136,12 @@ def _floor_run(ssp: Path, step: float):
 
 
 class InProcess:
-    """The FMU shells of an SSP system as Python objects, stepped without FMI, in the master's order.
+    """The FMU shells of an SSP system as Python objects, stepped without FMI, with the master's plan.
 
-    Each level's connections are grouped by (source, target), one get and one
-    set per group, as the master groups its FMI calls; every output is read
-    once per communication point (the master's record).
+    As :class:`vehicle_fmus.master.Master` does: in each level every source is
+    read once (in its last level as a source, every output: that read is also
+    the record) and every target is set once; an instance that is no source is
+    recorded after the exchange.
     """
 
     def __init__(self, ssp: Path, start_values: dict, inputs: dict):
@@ -155,14 +156,25 @@ class InProcess:
             self.slaves[name] = getattr(__import__(module, fromlist=[cls]), cls)(instance_name=name)
         feedthrough = {name: {v.name: set(v.depends_on) for v in slave.VARIABLES}
                        for name, slave in self.slaves.items()}
+        levels = exchange_levels(system.connections, feedthrough)
+        last_source = {c.source: k for k, level in enumerate(levels) for c in level}
         self.levels = []
-        for level in exchange_levels(system.connections, feedthrough):
-            groups = defaultdict(list)
+        for k, level in enumerate(levels):
+            reads = {}
             for c in level:
-                groups[(c.source, c.target)].append(c)
-            self.levels.append([(self.slaves[s], [self.slaves[s].vr[c.output] for c in group],
-                                 self.slaves[t], [self.slaves[t].vr[c.input] for c in group])
-                                for (s, t), group in groups.items()])
+                reads.setdefault(c.source, []).append(c.output)
+            reads = {source: (self.slaves[source]._output_refs if last_source[source] == k
+                              else [self.slaves[source].vr[o] for o in dict.fromkeys(outputs)])
+                     for source, outputs in reads.items()}
+            sets = defaultdict(list)
+            for c in level:
+                position = reads[c.source].index(self.slaves[c.source].vr[c.output])
+                sets[c.target].append((c.source, position, self.slaves[c.target].vr[c.input]))
+            self.levels.append(([(source, self.slaves[source], refs) for source, refs in reads.items()],
+                                [(self.slaves[target], [vr for _, _, vr in wires],
+                                  [(source, position) for source, position, _ in wires])
+                                 for target, wires in sets.items()]))
+        self.late = [slave for name, slave in self.slaves.items() if name not in last_source]
         for key, value in start_values.items():
             instance, _, variable = key.partition(".")
             slave = self.slaves[instance]
@@ -174,15 +186,21 @@ class InProcess:
         for slave in self.slaves.values():
             slave.enter_initialization_mode()
             slave.exit_initialization_mode()
+        last = [None] * len(self.inputs)
         for k in range(steps):
             t = k * step
-            for slave, vr, function in self.inputs:
-                slave.set_values([vr], [function(t)])
-            for level in self.levels:
-                for source, outputs, target, inputs_ in level:
-                    target.set_values(inputs_, source.get_real(outputs))
-            for slave in self.slaves.values():
+            for n, (slave, vr, function) in enumerate(self.inputs):
+                value = function(t)
+                if value != last[n]:  # as the master: input signals set when they change
+                    slave.set_values([vr], [value])
+                    last[n] = value
+            for reads, sets in self.levels:
+                read = {source: slave.get_real(refs) for source, slave, refs in reads}
+                for target, refs, picks in sets:
+                    target.set_values(refs, [read[source][position] for source, position in picks])
+            for slave in self.late:
                 slave.get_real(slave._output_refs)  # what the master records
+            for slave in self.slaves.values():
                 slave.do_step(t, step)
 
 

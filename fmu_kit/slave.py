@@ -106,6 +106,7 @@ class FmuSlave(Fmi2Slave):
         first = self._output_refs[0] if self._output_refs else 0
         contiguous = self._output_refs == list(range(first, first + len(self._output_refs)))
         self._output_slice = slice(first, first + len(self._output_refs)) if contiguous else None
+        self._consecutive: Dict[tuple, List[int]] = {}  # (first, end) -> the run of references, made once
         defaults = self.STATE._field_defaults
         self.state = self.STATE._make(defaults.get(name, 0.0) for name in self.STATE._fields)  # 0 where none
         self.initialized = False
@@ -234,9 +235,12 @@ class FmuSlave(Fmi2Slave):
             self._refresh_outputs()
         values = self.values
         if vrs and vrs[-1] - vrs[0] == len(vrs) - 1:  # perhaps consecutive (a master reading every output)
-            end = vrs[0] + len(vrs)
-            if end <= len(values) and vrs == list(range(vrs[0], end)):
-                return values[vrs[0]:end]
+            first, end = vrs[0], vrs[0] + len(vrs)
+            consecutive = self._consecutive.get((first, end))
+            if consecutive is None and 0 <= first and end <= len(values):
+                consecutive = self._consecutive[(first, end)] = list(range(first, end))
+            if vrs == consecutive:  # a comparison in C, with the list made once
+                return values[first:end]
         try:
             return [values[vr] for vr in vrs]
         except IndexError:

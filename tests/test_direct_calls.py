@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import ctypes
 import gc
+import resource
 
 import numpy as np
 import pytest
@@ -144,3 +145,31 @@ def test_an_exception_escaping_a_direct_call_is_fatal(track_fmu):
     assert s.dll.fmi2DoStep(s.component, 0.0, 0.01, 1) == FATAL  # a fatal instance can only be freed
     s.fmi2FreeInstance(s.component)
     assert not any("leaking" in text for text in _texts(instance))  # pythonfmu's instance was intact
+
+
+def test_direct_calls_keep_no_memory(track):
+    """50 000 steps of direct calls (set, get, get Integer, doStep) grow the process by less than 1 MiB.
+
+    One Python object kept per call would be 200 000 objects, over 5 MiB.
+    """
+    s = track.slave
+    variables = track.fmu.variables
+    outputs = [v.valueReference for v in track.fmu.model_description.modelVariables
+               if v.causality == "output" and v.type == "Real"]
+    refs, values = (ctypes.c_uint * len(outputs))(*outputs), (ctypes.c_double * len(outputs))()
+    inputs = (ctypes.c_uint * 2)(variables["v_x"].valueReference, variables["omega_z"].valueReference)
+    motion = (ctypes.c_double * 2)(4.0, 0.1)
+    count_ref, count = (ctypes.c_uint * 1)(variables["n_contact"].valueReference), (ctypes.c_int * 1)()
+
+    def steps(n: int) -> None:
+        for k in range(n):
+            motion[0] = 4.0 + 1e-6 * k  # a new input: the outputs are computed again
+            assert s.dll.fmi2SetReal(s.component, inputs, 2, motion) == OK
+            assert s.dll.fmi2GetReal(s.component, refs, len(outputs), values) == OK
+            assert s.dll.fmi2GetInteger(s.component, count_ref, 1, count) == OK
+            assert s.dll.fmi2DoStep(s.component, 0.01 * k, 0.01, 1) == OK
+
+    steps(5000)  # the first calls make what every later call reuses
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB
+    steps(50000)
+    assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before < 1024

@@ -116,6 +116,7 @@ class FmuSlave(Fmi2Slave):
         for vr, v in enumerate(variables):
             self.register_variable(self._pythonfmu_variable(vr, v))
         self._pin_entry_namespace()
+        self.set_real = self.set_integer = self.set_values  # see set_real
         _new_slaves[threading.get_ident()] = weakref.ref(self)
 
     def _pin_entry_namespace(self) -> None:
@@ -256,6 +257,12 @@ class FmuSlave(Fmi2Slave):
     get_integer = get_real
 
     def set_real(self, vrs, values):
+        """pythonfmu's fmi2SetReal and fmi2SetInteger: :meth:`set_values`.
+
+        ``__init__`` binds both names on the instance straight to
+        ``set_values`` (a shell's override included): pythonfmu and the shim
+        look the method up on the instance, so each set saves a Python call.
+        """
         self.set_values(vrs, values)
 
     set_integer = set_real
@@ -307,7 +314,11 @@ class FmuSlave(Fmi2Slave):
             return [f"the parameters could not be used: {exc!r}"]
 
     def _refresh_outputs(self) -> bool:
-        """Compute the outputs for the inputs set now; False (error logged) if they fail."""
+        """Compute, check and store the outputs for the inputs set now; False (error logged) if they fail.
+
+        One method for the usual path (each Python call costs about 0.1 us, and
+        this runs once per instance and step).
+        """
         self._outputs_stale = False
         if self.model is None and self._ensure_model():
             return True  # parameters invalid: exitInitializationMode reports them
@@ -316,32 +327,23 @@ class FmuSlave(Fmi2Slave):
                 self.start_states()
             except Exception:
                 return True
-        outputs, failure = self._checked_outputs()
-        if failure is not None:
-            self.error(f"{self.instance_name}: {failure} for {self._conditions()}; "
-                       "the last finite outputs are kept")
-            return False
-        self._store_outputs(outputs)
-        return True
-
-    def _checked_outputs(self):
-        """``(outputs, None)`` for the inputs and states now, or ``(None, why)``."""
         try:
             outputs = self.compute_outputs()
         except Exception as exc:  # never let pythonfmu turn this into fmi2Fatal
-            return None, f"computing the outputs failed: {exc!r}"
-        k = _first_non_finite(outputs)
-        if k is not None:
-            return None, f"output {self.VARIABLES[self._output_refs[k]].name} = {outputs[k]!r} is not finite"
-        return outputs, None
-
-    def _store_outputs(self, outputs) -> None:
-        if self._output_slice is not None:
-            self.values[self._output_slice] = outputs
-            return
-        store = self.values
-        for vr, value in zip(self._output_refs, outputs):
-            store[vr] = value
+            failure = f"computing the outputs failed: {exc!r}"
+        else:
+            k = _first_non_finite(outputs)
+            if k is None:
+                if self._output_slice is not None:
+                    self.values[self._output_slice] = outputs
+                else:
+                    store = self.values
+                    for vr, value in zip(self._output_refs, outputs):
+                        store[vr] = value
+                return True
+            failure = f"output {self.VARIABLES[self._output_refs[k]].name} = {outputs[k]!r} is not finite"
+        self.error(f"{self.instance_name}: {failure} for {self._conditions()}; the last finite outputs are kept")
+        return False
 
     def _conditions(self) -> str:
         """The inputs and internal states, named with their values, for an error message."""

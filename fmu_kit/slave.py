@@ -98,6 +98,7 @@ class FmuSlave(Fmi2Slave):
         self.vr = {v.name: i for i, v in enumerate(variables)}
         self._parameter = [v.causality == PARAMETER for v in variables]
         self._input = [v.causality == INPUT for v in variables]
+        self._integer = [v.type == INTEGER for v in variables]
         feeding = {name for v in variables for name in v.depends_on}
         self._feeds_outputs = [v.name in feeding or v.causality == PARAMETER for v in variables]
         self._real_inputs = {i for i, v in enumerate(variables) if v.causality == INPUT and v.type != INTEGER}
@@ -116,7 +117,7 @@ class FmuSlave(Fmi2Slave):
         for vr, v in enumerate(variables):
             self.register_variable(self._pythonfmu_variable(vr, v))
         self._pin_entry_namespace()
-        self.set_real = self.set_integer = self.set_values  # see set_real
+        self.set_real = self.set_values  # see set_real
         _new_slaves[threading.get_ident()] = weakref.ref(self)
 
     def _pin_entry_namespace(self) -> None:
@@ -254,18 +255,40 @@ class FmuSlave(Fmi2Slave):
         self.error(f"{self.instance_name}: value reference {unknown} names no variable of this FMU "
                    f"(its value references are 0 to {len(self.values) - 1}); {consequence}")
 
-    get_integer = get_real
+    def get_integer(self, vrs):
+        """fmi2GetInteger; a Real variable's reference in it is an error (0 is returned for it).
+
+        (fmi2GetReal of an Integer variable returns its value, a whole number.)
+        """
+        values = self.get_real(vrs)
+        integer = self._integer
+        real = next((vr for vr in vrs if vr < len(integer) and not integer[vr]), None)
+        if real is None:
+            return values
+        self.error(f"{self.instance_name}: fmi2GetInteger of {self.VARIABLES[real].name}, a Real variable; "
+                   "0 is returned for it")
+        return [0 if vr < len(integer) and not integer[vr] else value for vr, value in zip(vrs, values)]
 
     def set_real(self, vrs, values):
-        """pythonfmu's fmi2SetReal and fmi2SetInteger: :meth:`set_values`.
+        """pythonfmu's fmi2SetReal: :meth:`set_values`.
 
-        ``__init__`` binds both names on the instance straight to
-        ``set_values`` (a shell's override included): pythonfmu and the shim
-        look the method up on the instance, so each set saves a Python call.
+        ``__init__`` binds the name on the instance straight to ``set_values``
+        (a shell's override included): pythonfmu and the shim look the method
+        up on the instance, so each set saves a Python call.
         """
         self.set_values(vrs, values)
 
-    set_integer = set_real
+    def set_integer(self, vrs, values):
+        """fmi2SetInteger; a Real variable's reference in it is an error (its value is ignored)."""
+        integer = self._integer
+        real = [k for k, vr in enumerate(vrs) if vr < len(integer) and not integer[vr]]
+        for k in real:
+            self.error(f"{self.instance_name}: fmi2SetInteger of {self.VARIABLES[vrs[k]].name}, a Real "
+                       f"variable; the value {values[k]!r} is ignored")
+        if real:
+            vrs = [vr for k, vr in enumerate(vrs) if k not in real]
+            values = [value for k, value in enumerate(values) if k not in real]
+        self.set_values(vrs, values)
 
     def set_values(self, vrs, values) -> None:
         """Store input and parameter values; refuse what FMI or the physics forbids."""
@@ -294,6 +317,10 @@ class FmuSlave(Fmi2Slave):
                            f"(refused the value {value!r})")
                 continue
             if variables[vr].type == INTEGER:
+                if not (_isfinite(value) and value == int(value)):
+                    self.error(f"{self.instance_name}: {variables[vr].causality} {variables[vr].name} = "
+                               f"{value!r} is not a whole number; keeping {store[vr]!r}")
+                    continue
                 value = int(value)
             elif not _isfinite(value):
                 self.error(f"{self.instance_name}: {variables[vr].causality} {variables[vr].name} = "

@@ -98,6 +98,36 @@ def test_an_unknown_value_reference_in_a_set_is_an_error(track_fmu, path):
         s.fmi2FreeInstance(s.component)
 
 
+@pytest.mark.parametrize("call, name, value, initialised, message", [
+    ("fmi2GetInteger", "F_L", None, True, "fmi2GetInteger of F_L, a Real variable; 0 is returned for it"),
+    ("fmi2SetInteger", "v_x", 3, True, "fmi2SetInteger of v_x, a Real variable; the value 3 is ignored"),
+    ("fmi2SetReal", "n", float("nan"), False, "parameter n = nan is not a whole number; keeping 5"),
+    ("fmi2SetReal", "n", 5.7, False, "parameter n = 5.7 is not a whole number; keeping 5"),
+])
+def test_a_value_of_the_wrong_type_is_an_error_not_fatal(track_fmu, path, call, name, value, initialised,
+                                                          message):
+    instance = track_fmu.instantiate("typed", logging_on=True)
+    try:
+        s = instance.slave
+        if initialised:
+            instance.initialize(0.0)
+        ref = (ctypes.c_uint * 1)(track_fmu.variables[name].valueReference)
+        if call == "fmi2SetReal":
+            status = s.dll.fmi2SetReal(s.component, ref, 1, (ctypes.c_double * 1)(value))
+        elif call == "fmi2SetInteger":
+            status = s.dll.fmi2SetInteger(s.component, ref, 1, (ctypes.c_int * 1)(value))
+        else:
+            read = (ctypes.c_int * 1)(-1)
+            status = s.dll.fmi2GetInteger(s.component, ref, 1, read)
+            assert read[0] == 0
+        assert status == ERROR
+        assert _texts(instance)[-1] == f"typed: {message}"
+        if call != "fmi2GetInteger":  # the refused value is not stored (a get is allowed in the error state)
+            assert instance.get(name) == [{"n": 5, "v_x": 0.0}[name]]
+    finally:
+        s.fmi2FreeInstance(s.component)
+
+
 def test_do_step_and_last_successful_time_both_ways(track, path):
     s = track.slave
     n_contact = (ctypes.c_uint * 1)(track.fmu.variables["n_contact"].valueReference)

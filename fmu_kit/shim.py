@@ -3,11 +3,14 @@
 pythonfmu's Linux binary turns every Python exception into ``fmi2Fatal``, can
 never return ``fmi2Error``, and only runs inside a process that already has
 Python.  The shim (``fmu_kit/shim/fmi2_shim.c``) becomes the FMU's binary and
-forwards every fmi2 call to the original pythonfmu library stored beside it,
+forwards the fmi2 calls to the original pythonfmu library stored beside it,
 raising each call's status to the worst status the slave logged during the
 call (``self.log(msg, Fmi2Status.error)`` -> ``fmi2Error``), guarding the FMI
 2.0 co-simulation calling sequence, and loading the build machine's Python
-itself when the importer is a plain C program.
+itself when the importer is a plain C program.  The five calls of every
+step (fmi2Get/SetReal, fmi2Get/SetInteger, fmi2DoStep) of an fmu_kit slave
+it makes itself, straight to the slave's Python methods (the C file's
+"Direct calls").
 
 Typical use::
 

@@ -24,6 +24,9 @@ Checked on every call:
   input and its value (outputs are lazy: a step whose end state gives
   non-finite outputs is refused at the next get or step);
 - a refused fmi2SetReal/Integer keeps the variable's old value;
+- any value reference, of either type or of no variable, in a raw
+  fmi2Get/SetReal or fmi2Get/SetInteger is answered, with fmi2Error and a
+  message naming the reference or the variable where it is wrong;
 - after an fmi2Error the instance goes on from the FMU state saved after
   initialisation (fmi2SetFMUstate), as FMI 2.0 prescribes, and runs again.
 
@@ -33,6 +36,7 @@ derandomised, so every CI run executes the same cases; the test counts them.
 
 from __future__ import annotations
 
+import ctypes
 import math
 import re
 import sys
@@ -121,6 +125,26 @@ class Case:
                 assert kept == [self.values[name]], f"refused {name} = {value!r} changed it to {kept}"
         return ok
 
+    def raw(self, call, vr, value) -> bool:
+        """One fmi2GetReal/GetInteger/SetReal/SetInteger of one value reference, whatever it names."""
+        s, first = self.slave, len(self.instance.messages)
+        refs = (ctypes.c_uint * 1)(vr)
+        buffer = (ctypes.c_double if call.endswith("Real") else ctypes.c_int) * 1
+        values = buffer(value)
+        status = getattr(s.dll, f"fmi2{call}")(s.component, refs, 1, values)
+        named = [v for v in self.variables.values() if v.valueReference == vr]
+        what = f"fmi2{call} of reference {vr} ({named[0].name if named else 'no variable'}, value {value!r})"
+        assert status in (0, 1, DISCARD, ERROR), f"{what}: status {status}"
+        if status >= DISCARD:
+            texts = [text for level, _, text in self.instance.messages[first:] if level >= DISCARD]
+            assert any(str(vr) in t or (named and named[0].name in t) for t in texts), f"{what}: {texts}"
+            return False
+        if call.startswith("Get"):
+            assert math.isfinite(values[0]), f"{what} gave {values[0]!r}"
+        elif named[0].name in self.values:
+            self.values[named[0].name] = value if named[0].type == "Real" else int(value)
+        return True
+
     def reset(self) -> None:
         self.slave.reset()
         self.values = dict(self.start)
@@ -193,6 +217,11 @@ def test_hostile_inputs_never_crash_never_give_non_finite_outputs_and_name_each_
     fmu = fmu_files[identifier]
     variables = {v.name: v for v in fmu.model_description.modelVariables}
     parameters, inputs = assignments(variables, "parameter"), assignments(variables, "input")
+    references = st.one_of(st.integers(0, len(variables) + 2), st.just(2**32 - 1))
+    raw_calls = st.one_of(st.tuples(st.just("GetReal"), references, st.just(0.0)),
+                          st.tuples(st.just("GetInteger"), references, st.just(0)),
+                          st.tuples(st.just("SetReal"), references, real_values(1.0)),
+                          st.tuples(st.just("SetInteger"), references, integer_values(1)))
     operation = st.one_of(
         st.tuples(st.just("set"), st.lists(inputs, min_size=1, max_size=4)),
         st.tuples(st.just("step"), STEPS),
@@ -201,6 +230,7 @@ def test_hostile_inputs_never_crash_never_give_non_finite_outputs_and_name_each_
         st.tuples(st.just("get"), st.none()),
         st.tuples(st.just("parameter"), parameters),
         st.tuples(st.just("restore"), st.none()),
+        st.tuples(st.just("raw"), raw_calls),
     )
     instance = fmu.instantiate(f"fuzz_{identifier}")
     counts = {"cases": 0, "initialised": 0, "steps": 0, "refused": 0}
@@ -241,6 +271,8 @@ def test_hostile_inputs_never_crash_never_give_non_finite_outputs_and_name_each_
                             break
                 elif kind == "get":
                     ok = c.get_all() is not None
+                elif kind == "raw":
+                    ok = c.raw(*argument)
                 else:
                     ok = True
                     c.recover()

@@ -137,7 +137,9 @@ class Case:
         assert status in (0, 1, DISCARD, ERROR), f"{what}: status {status}"
         if status >= DISCARD:
             texts = [text for level, _, text in self.instance.messages[first:] if level >= DISCARD]
-            assert any(str(vr) in t or (named and named[0].name in t) for t in texts), f"{what}: {texts}"
+            # the reference or its variable; or, a get that meets failing outputs, what get_values accepts
+            assert any(str(vr) in t or (named and named[0].name in t)
+                       or (call.startswith("Get") and self.named_value(t)) for t in texts), f"{what}: {texts}"
             return False
         if call.startswith("Get"):
             assert math.isfinite(values[0]), f"{what} gave {values[0]!r}"

@@ -22,7 +22,9 @@ What the base class guarantees to an FMI host:
   setting an input that no output depends on directly recomputes nothing;
 - a non-finite value, a parameter set after initialisation or an output set
   at all is refused with an error log naming the variable and the value; the
-  old value stays.  Through the project's FMI shim (:mod:`fmu_kit.shim`) an
+  old value stays.  So are a value reference that names no variable and one
+  of the wrong type (fmi2Get/SetInteger of a Real variable, a value that is
+  not a whole number for an Integer one); a get returns 0 for it.  Through the project's FMI shim (:mod:`fmu_kit.shim`) an
   error logged during a call makes that call return fmi2Error;
 - parameters out of range make fmi2ExitInitializationMode fail the same way;
 - no Python exception ever escapes (pythonfmu would turn it into fmi2Fatal

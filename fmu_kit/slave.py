@@ -24,8 +24,9 @@ What the base class guarantees to an FMI host:
   at all is refused with an error log naming the variable and the value; the
   old value stays.  So are a value reference that names no variable and one
   of the wrong type (fmi2Get/SetInteger of a Real variable, a value that is
-  not a whole number for an Integer one); a get returns 0 for it.  Through the project's FMI shim (:mod:`fmu_kit.shim`) an
-  error logged during a call makes that call return fmi2Error;
+  not a whole number for an Integer one); a get returns 0 for it.  Through
+  the project's FMI shim (:mod:`fmu_kit.shim`) an error logged during a call
+  makes that call return fmi2Error;
 - parameters out of range make fmi2ExitInitializationMode fail the same way;
 - no Python exception ever escapes (pythonfmu would turn it into fmi2Fatal
   and destroy the instance): a failing step is logged as an error, the state
@@ -263,13 +264,16 @@ class FmuSlave(Fmi2Slave):
         (fmi2GetReal of an Integer variable returns its value, a whole number.)
         """
         values = self.get_real(vrs)
-        integer = self._integer
-        real = next((vr for vr in vrs if vr < len(integer) and not integer[vr]), None)
+        real = next((vr for vr in vrs if self._real_variable(vr)), None)
         if real is None:
             return values
         self.error(f"{self.instance_name}: fmi2GetInteger of {self.VARIABLES[real].name}, a Real variable; "
                    "0 is returned for it")
-        return [0 if vr < len(integer) and not integer[vr] else value for vr, value in zip(vrs, values)]
+        return [0 if self._real_variable(vr) else value for vr, value in zip(vrs, values)]
+
+    def _real_variable(self, vr: int) -> bool:
+        """Whether ``vr`` names a Real variable (an unknown reference names none: get and set report it)."""
+        return vr < len(self._integer) and not self._integer[vr]
 
     def set_real(self, vrs, values):
         """pythonfmu's fmi2SetReal: :meth:`set_values`.
@@ -282,15 +286,14 @@ class FmuSlave(Fmi2Slave):
 
     def set_integer(self, vrs, values):
         """fmi2SetInteger; a Real variable's reference in it is an error (its value is ignored)."""
-        integer = self._integer
-        real = [k for k, vr in enumerate(vrs) if vr < len(integer) and not integer[vr]]
-        for k in real:
-            self.error(f"{self.instance_name}: fmi2SetInteger of {self.VARIABLES[vrs[k]].name}, a Real "
-                       f"variable; the value {values[k]!r} is ignored")
-        if real:
-            vrs = [vr for k, vr in enumerate(vrs) if k not in real]
-            values = [value for k, value in enumerate(values) if k not in real]
-        self.set_values(vrs, values)
+        accepted = []
+        for vr, value in zip(vrs, values):
+            if self._real_variable(vr):
+                self.error(f"{self.instance_name}: fmi2SetInteger of {self.VARIABLES[vr].name}, a Real "
+                           f"variable; the value {value!r} is ignored")
+            else:
+                accepted.append((vr, value))
+        self.set_values([vr for vr, _ in accepted], [value for _, value in accepted])
 
     def set_values(self, vrs, values) -> None:
         """Store input and parameter values; refuse what FMI or the physics forbids."""

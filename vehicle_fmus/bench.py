@@ -86,7 +86,6 @@ def per_step_together(runs: dict, short: int, long: int, repeats: int) -> dict[s
             for name, (short_runs, long_runs) in times.items()}
 
 
-
 def floor_system(work: Path) -> Path:
     """Build the trivial FMU and the ring of four of them as an SSP file in ``work``."""
     from fmu_kit.packaging import build_fmu

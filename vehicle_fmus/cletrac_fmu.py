@@ -113,7 +113,6 @@ class CletracTransmissionSlave(FmuSlave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.state = start(0.0)
         self._solved = (None, None, None)  # (state, inputs, coupled_step) of the last communication point
         self._inputs = operator.itemgetter(*(self.vr[name] for name in INPUT_NAMES))
         self._non_negative = {self.vr[name] for name in NON_NEGATIVE_INPUTS}

@@ -78,12 +78,6 @@ def _function(instance: FmuInstance, name: str):
     return instance.slave._functions[name]
 
 
-def _checked(name: str, status: int) -> None:
-    """Raise FMICallException if the FMI call ``name`` failed (a status above fmi2Warning)."""
-    if status > _WARNING:
-        raise FMICallException(name, status)
-
-
 class _CallFailed(FMICallException):
     """A failed FMI call of the stepping loop, with the instance and the variables it concerned."""
 
@@ -335,16 +329,14 @@ class Master:
         return _Failure(f"instance {instance.name}: {call} failed at t = {time:.6g} s "
                         f"(variables: {names}): {log} [{failure}]")
 
-    def _call(self, instance: FmuInstance, call: str, variables, time: float, action, *arguments):
-        """``action(*arguments)``; a failed FMI call in it becomes a _Failure naming instance, call and time.
+    def _call(self, instance: FmuInstance, call: str, variables, time: float, action):
+        """``action()``; a failed FMI call in it becomes a _Failure naming instance, call and time.
 
         For the calls outside the stepping loop; in it, readers, setters and
         doStep raise _CallFailed, which :meth:`run` turns into the same _Failure.
         """
         try:
-            return action(*arguments)
-        except _CallFailed as failed:
-            raise self._failure(failed.instance, failed.call, failed.variables, time, failed) from failed
+            return action()
         except FMICallException as failure:
             raise self._failure(instance, call, variables, time, failure) from failure
 

@@ -46,6 +46,7 @@ never took.  Each execution therefore adds one reference of its own (a function
 kept in the globals), so the module's namespace is never freed while in use.
 """
 from {module} import {shell} as Fmi2Slave
+from fmu_kit.slave import _claim_new_slave  # the FMI shim's direct calls claim slaves here
 
 _NAMESPACE_ANCHORS = globals().setdefault("_NAMESPACE_ANCHORS", [])
 _NAMESPACE_ANCHORS.append(lambda: None)  # one reference to globals() per execution, see above

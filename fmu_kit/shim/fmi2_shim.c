@@ -107,7 +107,9 @@
  *
  * The shim needs the Python object for that.  fmu_kit.slave.FmuSlave
  * records each new slave per thread, and fmu_kit.slave._claim_new_slave()
- * hands it over: the shim claims once before forwarding fmi2Instantiate
+ * hands it over, called through the FMU's own entry module (named in
+ * resources/slavemodule.txt, which imports it), so that each FMU reaches its
+ * own copy of fmu_kit: the shim claims once before forwarding fmi2Instantiate
  * (discarding anything older) and once after, so the object claimed is the
  * one pythonfmu created in that call, on that thread.  A slave of another
  * kind is never recorded, and its instance simply forwards every call.
@@ -232,6 +234,7 @@ typedef struct {
     int inner_fatal;                  /* the inner library itself returned
                                          fmi2Fatal: its instance is unusable  */
     char *name;                       /* instance name (our copy)              */
+    char entry[256];                  /* the FMU's entry module (slavemodule.txt) */
 
     /* The host's logger, kept to forward messages to. */
     fmi2CallbackLogger host_logger;
@@ -532,12 +535,13 @@ static void py_release(PyObj *object)
         py.Py_DecRef(object);
 }
 
-/* fmu_kit.slave._claim_new_slave(): the slave this thread created since the
-   last claim (a new reference), or NULL (none, or no fmu_kit in the process).
-   Call with the GIL held; leaves no Python error set. */
-static PyObj *claim_new_slave(void)
+/* <entry>._claim_new_slave(), the entry module's import of fmu_kit's: the
+   slave this thread created since the last claim (a new reference), or NULL
+   (none, or an entry module that is not fmu_kit's).  Call with the GIL held;
+   leaves no Python error set. */
+static PyObj *claim_new_slave(const char *entry)
 {
-    PyObj *module = py.PyDict_GetItemString(py.PyImport_GetModuleDict(), "fmu_kit.slave");
+    PyObj *module = py.PyDict_GetItemString(py.PyImport_GetModuleDict(), entry);
     PyObj *slave = module ? py.PyObject_CallMethodObjArgs(module, py.claim_new_slave, NULL)
                           : NULL;
     py.PyErr_Clear();
@@ -563,13 +567,13 @@ static void release_slave(Shim *s)
 
 /* Discards an unclaimed slave of this thread before a forwarded call that
    creates one (fmi2Instantiate, fmi2Reset). */
-static void forget_new_slave(void)
+static void forget_new_slave(const Shim *s)
 {
     int gil;
     if (!py_ready)
         return;
     gil = py.PyGILState_Ensure();
-    py_release(claim_new_slave());
+    py_release(claim_new_slave(s->entry));
     py.PyGILState_Release(gil);
 }
 
@@ -586,7 +590,7 @@ static void take_new_slave(Shim *s, const char *fn)
     if (!py_ready)
         return;
     gil = py.PyGILState_Ensure();
-    slave = claim_new_slave();
+    slave = claim_new_slave(s->entry);
     if (slave != NULL)
         queue = py.PyObject_CallMethodObjArgs(slave, py.get_log_queue, NULL);
     py.PyErr_Clear();
@@ -929,6 +933,23 @@ static int ensure_python(const fmi2CallbackFunctions *functions, const char *ins
     return initialize_python(functions, instance, handle);
 }
 
+/* The first line of <resources>/slavemodule.txt, the module pythonfmu imports
+   (empty if unreadable: the instance then forwards every call). */
+static void read_entry_module(const char *resources, char *entry, size_t size)
+{
+    char file_name[PATH_MAX + 32];
+    FILE *file;
+    entry[0] = '\0';
+    snprintf(file_name, sizeof file_name, "%s/slavemodule.txt", resources);
+    file = fopen(file_name, "r");
+    if (file == NULL)
+        return;
+    if (fgets(entry, (int)size, file) == NULL)
+        entry[0] = '\0';
+    entry[strcspn(entry, "\r\n")] = '\0';
+    fclose(file);
+}
+
 static int load_inner(const fmi2CallbackFunctions *functions, const char *instance,
                       const char *dir)
 {
@@ -1036,6 +1057,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     }
     s->host_logging_on = loggingOn;
     s->state = ST_INSTANTIATED;
+    read_entry_module(resources, s->entry, sizeof s->entry);
     {
         /* The struct has const members: build it, then copy it in place. */
         fmi2CallbackFunctions callbacks = {
@@ -1048,14 +1070,14 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
        already decoded path so that other escapes and spellings work too. */
     snprintf(resource_uri, sizeof resource_uri, "file://%s", resources);
     s->call_status = fmi2OK;
-    forget_new_slave();
+    forget_new_slave(s);
     /* loggingOn = true: pythonfmu drops every message, even fatal ones, when
        logging is off; the shim filters for the host itself. */
     s->inner = inner.Instantiate(instanceName, fmuType, fmuGUID, resource_uri,
                                  &s->inner_callbacks, visible, fmi2True);
     if (s->inner == NULL) {
         /* pythonfmu has logged the Python error (through inner_logger). */
-        forget_new_slave();
+        forget_new_slave(s);
         free_shim(s);
         return NULL;
     }
@@ -1145,7 +1167,7 @@ fmi2Status fmi2Reset(fmi2Component c)
     /* pythonfmu re-creates the Python slave object (start values again). */
     fmi2Status status;
     GUARD("fmi2Reset", MASK_SETTABLE);
-    forget_new_slave();
+    forget_new_slave(s);
     status = FORWARD(Reset(s->inner), ST_INSTANTIATED, KEEP_STATE);
     take_new_slave(s, "fmi2Reset");
     return status;

@@ -5,8 +5,10 @@ installed project imports the compiled modules, and the FMUs bundle them.
 These tests check that this install really runs compiled code, that no
 compiled module is older than its source (an edited module that was not
 recompiled would silently run the old code), that the FMUs carry the
-compiled modules, and that compiled and interpreted code give bit-identical
-results on the force law, the belt step and a whole vehicle run.
+physics they bundle compiled under their private module names
+(:mod:`fmu_kit.compiling`) and really run it, and that compiled and
+interpreted code give bit-identical results on the force law, the belt step
+and a whole vehicle run.
 """
 
 from __future__ import annotations
@@ -23,6 +25,8 @@ from pathlib import Path
 
 import pytest
 
+import build
+from fmu_kit.packaging import plan_bundle
 from physics_trace import PHYSICS_MODULES
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -62,18 +66,37 @@ def test_every_compiled_module_is_listed_here():
     assert listed == set(PHYSICS_MODULES)
 
 
+def _plans():
+    return {identifier: plan_bundle(shell, identifier, [ROOT / p for p in packages], build.COMPILED)
+            for identifier, shell, packages in build.FMUS}
+
+
 @needs_compiled
-def test_the_fmus_bundle_the_compiled_modules_and_their_library(built_fmus):
-    for identifier, package in (("TrackModule", "track_fmu"), ("Chassis", "vehicle_fmus"),
-                                ("CletracTransmission", "vehicle_fmus")):
+def test_the_fmus_bundle_their_physics_compiled_under_private_names_with_their_library(built_fmus):
+    for identifier, plan in _plans().items():
+        bundled = [module for module in PHYSICS_MODULES if module in plan.modules]
+        assert bundled, f"{identifier} bundles no physics module"
+        assert set(plan.compiled) == set(bundled)
         with zipfile.ZipFile(built_fmus[identifier]) as fmu:
             names = set(fmu.namelist())
-        for module in PHYSICS_MODULES:
-            if module.startswith(package + "."):
-                stem = module.replace(".", "/")
-                assert f"resources/{stem}{SUFFIX}" in names, f"{identifier} lacks compiled {module}"
-                assert f"resources/{stem}.py" in names, f"{identifier} lacks the source of {module}"
-        assert f"resources/{package}__mypyc{SUFFIX}" in names, f"{identifier} lacks {package}'s native library"
+        for module in bundled:
+            source = f"resources/{plan.resource(module)}"
+            assert source.removesuffix(".py") + SUFFIX in names, f"{identifier} lacks compiled {module}"
+            assert source in names, f"{identifier} lacks the source of {module}"
+        libraries = {f"resources/{plan.renames[module.partition('.')[0]]}__mypyc{SUFFIX}" for module in bundled}
+        assert libraries <= names, f"{identifier} lacks its native library"
+
+
+@needs_compiled
+def test_the_fmus_run_their_compiled_physics(built_fmus):
+    plans = _plans()
+    done = subprocess.run([sys.executable, str(ROOT / "tests" / "fmu_probe.py"),
+                           *(str(built_fmus[identifier]) for identifier in plans)],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    for (identifier, plan), run in zip(plans.items(), json.loads(done.stdout)):
+        assert "error" not in run, run
+        assert set(run["extensions"]) >= {plan.private(module) for module in plan.compiled}, identifier
 
 
 def _trace(root: Path, ssp: Path) -> dict:
@@ -89,7 +112,8 @@ def test_compiled_and_interpreted_physics_give_identical_results(built_fmus, tmp
     for package in ("track_fmu", "vehicle_fmus", "fmu_kit"):
         shutil.copytree(ROOT / package, interpreted / package,
                         ignore=shutil.ignore_patterns("__pycache__", "*.so"))
-    shutil.copy2(ROOT / "build.py", interpreted / "build.py")
+    for script in ("build.py", "setup.py"):
+        shutil.copy2(ROOT / script, interpreted / script)
     ssp = built_fmus["TrackedVehicle"]
 
     fast, slow = _trace(ROOT, ssp), _trace(interpreted, ssp)

@@ -6,8 +6,9 @@ Python.  The shim (``fmu_kit/shim/fmi2_shim.c``) becomes the FMU's binary and
 forwards the fmi2 calls to the original pythonfmu library stored beside it,
 raising each call's status to the worst status the slave logged during the
 call (``self.log(msg, Fmi2Status.error)`` -> ``fmi2Error``), guarding the FMI
-2.0 co-simulation calling sequence, and loading the build machine's Python
-itself when the importer is a plain C program.  The five calls of every
+2.0 co-simulation calling sequence, and starting an isolated CPython itself
+(the build's, or a compatible one of the machine) when the importer is a
+plain C program.  The five calls of every
 step (fmi2Get/SetReal, fmi2Get/SetInteger, fmi2DoStep) of an fmu_kit slave
 it makes itself, straight to the slave's Python methods (the C file's
 "Direct calls").
@@ -29,7 +30,6 @@ import shlex
 import shutil
 import subprocess
 import sys
-import sysconfig
 import tempfile
 import time
 import zipfile
@@ -38,9 +38,15 @@ from typing import List
 from xml.etree import ElementTree
 
 SHIM_DIR = Path(__file__).resolve().parent / "shim"
-SHIM_SOURCES = ("fmi2_shim.c", "fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
+SHIM_SOURCES = ("fmi2_shim.c", "fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h",
+                "fmukit_python.c", "fmukit_python.h")
 CFLAGS = ["-O2", "-Wall", "-Wextra", "-fPIC", "-shared"]
-LDLIBS = ["-ldl"]
+LDLIBS = ["-ldl", "-lpthread"]
+
+#: The process-wide Python start-up library beside the shim (fmukit_python.h).
+START_LIBRARY_NAME = "libfmukit-python.so.1"
+#: The script that describes a CPython (the build's, and at run time each candidate).
+PROBE_PATH = SHIM_DIR / "python_probe.py"
 
 #: Name of the original pythonfmu library inside the FMU (the shim loads it).
 INNER_LIBRARY_NAME = "pythonfmu-export.so"
@@ -63,18 +69,32 @@ def _sources_hash(compiler: List[str]) -> str:
     return digest.hexdigest()[:16]
 
 
-def compile_shim(build_dir: Path) -> Path:
-    """Compile the shim into ``build_dir`` and return the path of the ``.so``.
+def _run_compiler(command: List[str]) -> None:
+    """Run one compiler command; a failure names the command and gives its stderr."""
+    try:
+        result = subprocess.run(command, capture_output=True, text=True)
+    except OSError as exc:
+        raise RuntimeError(f"cannot run the C compiler for the FMU shim: {shlex.join(command)}: {exc}") from exc
+    if result.returncode != 0:
+        raise RuntimeError(f"compiling the FMU shim failed (exit code {result.returncode}):\n"
+                           f"  {shlex.join(command)}\n{result.stderr.strip()}")
 
-    The result is cached: the file name contains a hash of the C sources,
-    headers, compiler command and flags, so an unchanged shim is compiled only
-    once per ``build_dir``.
+
+def compile_shim(build_dir: Path) -> tuple[Path, Path]:
+    """Compile the shim and its Python start-up library into ``build_dir``.
+
+    The start-up library (``fmukit_python.c``) gets the fixed soname
+    :data:`START_LIBRARY_NAME`; the shim names it as a dependency found beside
+    itself (RUNPATH ``$ORIGIN``), so the dynamic loader loads one copy per
+    process for every FMU.  The result is cached in a folder named by a hash
+    of the C sources, headers, compiler command and flags, so an unchanged
+    shim is compiled only once per ``build_dir``.
 
     Args:
-        build_dir: Directory for the compiled library (created if missing).
+        build_dir: Directory for the compiled libraries (created if missing).
 
     Returns:
-        Path of the compiled shared library.
+        The paths of the shim and of the start-up library.
 
     Raises:
         RuntimeError: The compiler cannot be run or fails; the message names
@@ -83,92 +103,52 @@ def compile_shim(build_dir: Path) -> Path:
     build_dir = Path(build_dir)
     build_dir.mkdir(parents=True, exist_ok=True)
     compiler = _compiler()
-    target = build_dir / f"fmi2_shim-{_sources_hash(compiler)}.so"
-    if target.is_file():
-        return target
+    target = build_dir / f"fmi2_shim-{_sources_hash(compiler)}"
+    shim, start_library = target / "fmi2_shim.so", target / START_LIBRARY_NAME
+    if shim.is_file() and start_library.is_file():
+        return shim, start_library
 
-    # Compile to a temporary name and rename: concurrent builds never see a
-    # half-written library.
-    fd, tmp_name = tempfile.mkstemp(prefix=".fmi2_shim-", suffix=".so", dir=build_dir)
-    os.close(fd)
-    command = compiler + CFLAGS + [str(SHIM_DIR / "fmi2_shim.c"), "-o", tmp_name] + LDLIBS
+    # Compile into a temporary folder and rename it: concurrent builds never
+    # see a half-written library.
+    tmp = Path(tempfile.mkdtemp(prefix=".fmi2_shim-", dir=build_dir))
     try:
+        _run_compiler(compiler + CFLAGS + [f"-Wl,-soname,{START_LIBRARY_NAME}",
+                                           str(SHIM_DIR / "fmukit_python.c"), "-o",
+                                           str(tmp / START_LIBRARY_NAME)] + LDLIBS)
+        _run_compiler(compiler + CFLAGS + [str(SHIM_DIR / "fmi2_shim.c"), "-o", str(tmp / shim.name),
+                                           f"-L{tmp}", f"-l:{START_LIBRARY_NAME}", "-Wl,-rpath,$ORIGIN"]
+                      + LDLIBS)
         try:
-            result = subprocess.run(command, capture_output=True, text=True)
-        except OSError as exc:
-            raise RuntimeError(
-                f"cannot run the C compiler for the FMU shim: {shlex.join(command)}: {exc}"
-            ) from exc
-        if result.returncode != 0:
-            raise RuntimeError(
-                f"compiling the FMU shim failed (exit code {result.returncode}):\n"
-                f"  {shlex.join(command)}\n{result.stderr.strip()}"
-            )
-        os.replace(tmp_name, target)
+            os.rename(tmp, target)
+        except OSError:  # another build got there first
+            if not (shim.is_file() and start_library.is_file()):
+                raise
     finally:
-        if os.path.exists(tmp_name):
-            os.unlink(tmp_name)
-    return target
-
-
-def _libpython() -> str:
-    """Absolute path of the shared libpython of the running interpreter.
-
-    Raises:
-        RuntimeError: This Python has no shared libpython (built without
-            ``--enable-shared``), so a C host could not load it.
-    """
-    libdir = sysconfig.get_config_var("LIBDIR") or ""
-    for name in (sysconfig.get_config_var("INSTSONAME"), sysconfig.get_config_var("LDLIBRARY")):
-        # LDLIBRARY is libpythonX.Y.a for a static build: only take .so files.
-        if name and ".so" in name and (Path(libdir) / name).is_file():
-            return str(Path(libdir) / name)
-    raise RuntimeError(
-        f"{sys.executable} has no shared libpython (looked for INSTSONAME/LDLIBRARY in "
-        f"{libdir!r}); build the FMU with a Python configured with --enable-shared"
-    )
-
-
-def _inside_an_fmu(entry: str) -> bool:
-    """True for an extracted FMU's folder or its resources folder.
-
-    pythonfmu puts ``<fmu>/resources`` on ``sys.path`` whenever an FMU is
-    instantiated in this process; such temporary entries must not end up in
-    another FMU's PYTHONPATH.
-    """
-    path = Path(entry)
-    return (path / "modelDescription.xml").is_file() or (
-        path.name == "resources" and (path.parent / "modelDescription.xml").is_file()
-    )
+        shutil.rmtree(tmp, ignore_errors=True)
+    return shim, start_library
 
 
 def python_runtime_text() -> str:
-    """Contents of ``resources/python_runtime.txt`` for the running Python.
+    """Contents of ``resources/python_runtime.txt``: the CPython running this build.
 
-    One ``key=value`` per line: ``libpython=`` (the shared libpython of
-    ``sys.executable``, from sysconfig LIBDIR + INSTSONAME/LDLIBRARY),
-    ``home=`` (``sys.base_prefix``; becomes PYTHONHOME) and one ``path=`` per
-    folder of the interpreter and its environment on ``sys.path``: the
-    standard library, lib-dynload and the (virtual) environment's
-    site-packages; they become PYTHONPATH.  Other entries -- the build's
-    working folder, a source checkout, an extracted FMU -- stay out: the FMU
-    carries its own packages in its resources.  The shim reads this only in a
-    process without Python; edit the file in the FMU to point it at another,
-    matching Python.
+    What ``python_probe.py`` says of it, run isolated (``-I -S``) as the shim's
+    start-up runs it on each candidate at run time: the interpreter itself
+    (a virtual environment's link resolved), its version, ABI flags, shared
+    libpython and home.  No folder of the build (a virtual environment, a
+    source checkout, a temporary folder) is recorded: the FMU needs only the
+    interpreter's standard library and carries its own packages.
+
+    Raises:
+        RuntimeError: This Python cannot host the FMU in a C host (no shared
+            libpython: built without ``--enable-shared``).
     """
-    own = {os.path.normpath(path) for key, path in sysconfig.get_paths().items()
-           if key in ("stdlib", "platstdlib", "purelib", "platlib")}
-    lines = [f"libpython={_libpython()}", f"home={sys.base_prefix}"]
-    seen = set()
-    for entry in sys.path:
-        if not entry or not os.path.isabs(entry) or not os.path.isdir(entry):
-            continue
-        entry = os.path.normpath(entry)
-        interpreter = entry in own or os.path.basename(entry) == "lib-dynload"
-        if interpreter and entry not in seen and not _inside_an_fmu(entry):
-            seen.add(entry)
-            lines.append(f"path={entry}")
-    return "\n".join(lines) + "\n"
+    text = subprocess.run([sys.executable, "-I", "-S", str(PROBE_PATH)], capture_output=True, text=True,
+                          check=True).stdout
+    fields = dict(line.split("=", 1) for line in text.splitlines())
+    if not fields["libpython"]:
+        raise RuntimeError(f"{fields['executable']} has no shared libpython; build the FMU with a Python "
+                           "configured with --enable-shared")
+    return text
 
 
 def _model_identifier(model_description: bytes) -> str:
@@ -185,10 +165,12 @@ def install_shim(fmu_path: Path) -> None:
 
     In the zip, ``binaries/linux64/<modelIdentifier>.so`` becomes the compiled
     shim, the original pythonfmu Linux library moves to
-    ``binaries/linux64/pythonfmu-export.so``, and
-    ``resources/python_runtime.txt`` describes the Python running this build
-    (see :func:`python_runtime_text`), which the shim loads when the importer
-    is not a Python process.  Everything else, including the
+    ``binaries/linux64/pythonfmu-export.so``, the shim's Python start-up
+    library goes beside them (``binaries/linux64/libfmukit-python.so.1``),
+    ``resources/python_runtime.txt`` records the CPython running this build
+    (see :func:`python_runtime_text`), which the shim starts when the importer
+    is not a Python process, and ``resources/python_probe.py`` describes
+    another CPython when that one is missing.  Everything else, including the
     ``binaries/win64`` pythonfmu DLL (no Windows shim can be built here), is
     copied unchanged.  Installing twice is harmless: the pythonfmu library
     already moved aside is kept and the shim is replaced.
@@ -208,7 +190,9 @@ def install_shim(fmu_path: Path) -> None:
         identifier = _model_identifier(zin.read("modelDescription.xml"))
         shim_name = f"binaries/linux64/{identifier}.so"
         inner_name = f"binaries/linux64/{INNER_LIBRARY_NAME}"
+        start_name = f"binaries/linux64/{START_LIBRARY_NAME}"
         runtime_name = f"resources/{RUNTIME_FILE_NAME}"
+        probe_name = f"resources/{PROBE_PATH.name}"
         if inner_name in names:
             inner_bytes = zin.read(inner_name)  # already shimmed: keep the original
         elif shim_name in names:
@@ -217,7 +201,7 @@ def install_shim(fmu_path: Path) -> None:
             raise ValueError(f"{fmu_path} has no {shim_name} (not a pythonfmu Linux FMU?)")
 
         cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "fmu_kit"
-        shim_bytes = compile_shim(cache).read_bytes()
+        shim_path, start_path = compile_shim(cache)
         runtime_text = python_runtime_text()
 
         fd, tmp_name = tempfile.mkstemp(suffix=".fmu", dir=fmu_path.parent)
@@ -225,12 +209,14 @@ def install_shim(fmu_path: Path) -> None:
         try:
             with zipfile.ZipFile(tmp_name, "w", zipfile.ZIP_DEFLATED) as zout:
                 for info in zin.infolist():
-                    if info.filename in (shim_name, inner_name, runtime_name):
+                    if info.filename in (shim_name, inner_name, start_name, runtime_name, probe_name):
                         continue
                     zout.writestr(info, zin.read(info.filename))
-                _write_executable(zout, shim_name, shim_bytes)
+                _write_executable(zout, shim_name, shim_path.read_bytes())
                 _write_executable(zout, inner_name, inner_bytes)
+                _write_executable(zout, start_name, start_path.read_bytes())
                 zout.writestr(runtime_name, runtime_text)
+                zout.writestr(probe_name, PROBE_PATH.read_bytes())
             shutil.move(tmp_name, fmu_path)
         finally:
             if os.path.exists(tmp_name):

@@ -1,4 +1,4 @@
-"""The project's real FMUs in a C host with an empty environment (issue 5, item 3).
+"""The project's real FMUs in a C host with an empty environment.
 
 tests/c_host_fmus/fmu_host.c is a plain FMI 2.0 importer compiled here with
 the machine's C compiler; it loads an FMU's shared library with dlopen and
@@ -12,7 +12,6 @@ the same FMU, with the same calls, in this Python process.
 
 from __future__ import annotations
 
-import shutil
 import subprocess
 from pathlib import Path
 
@@ -92,21 +91,3 @@ def test_real_fmu_in_c_host_under_env_i_matches_fmpy(identifier, built_fmus, fmu
         moved = moved or any(c_values[vr] != c_rows[0][1][vr] for vr in gets)
     if identifier in EXPERIMENTS:  # (a model without a cross-check experiment may rest)
         assert moved, f"{identifier}: no output changed over {STEPS} steps; the run shows nothing"
-
-
-def test_c_host_reports_a_missing_python_clearly(built_fmus, fmu_host, tmp_path):
-    """A real FMU whose build Python is gone: fmi2Instantiate returns NULL with a message saying why."""
-    with FmuFile(built_fmus["TrackModule"]) as fmu:
-        broken = tmp_path / "TrackModule"
-        shutil.copytree(fmu.unzip_dir, broken)
-        guid = fmu.model_description.guid
-    runtime = broken / "resources" / shim.RUNTIME_FILE_NAME
-    lines = runtime.read_text().splitlines()
-    lines = ["libpython=/nonexistent/lib/libpython3.99.so" if line.startswith("libpython=") else line
-             for line in lines]
-    runtime.write_text("\n".join(lines) + "\n")
-    result = _run_in_c_host(fmu_host, broken, "TrackModule", guid, 1e-3, {}, [])
-    assert result.returncode == 2, result.stdout + result.stderr
-    assert "cannot load the Python library '/nonexistent/lib/libpython3.99.so'" in result.stdout
-    assert shim.RUNTIME_FILE_NAME in result.stdout
-    assert "instantiate returned NULL" in result.stdout

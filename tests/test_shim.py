@@ -130,13 +130,20 @@ def make(probe_file):
 
 
 def test_compile_shim_is_cached_and_warning_free(tmp_path):
-    first = shim.compile_shim(tmp_path)
+    first, start_library = shim.compile_shim(tmp_path)
     mtime = first.stat().st_mtime_ns
-    assert shim.compile_shim(tmp_path) == first
+    assert shim.compile_shim(tmp_path) == (first, start_library)
     assert first.stat().st_mtime_ns == mtime
     # The same flags plus -Werror: the C code compiles without warnings.
-    subprocess.run(["cc", *shim.CFLAGS, "-Werror", str(shim.SHIM_DIR / "fmi2_shim.c"),
-                    "-o", str(tmp_path / "werror.so"), *shim.LDLIBS], check=True)
+    for source in ("fmi2_shim.c", "fmukit_python.c"):
+        subprocess.run(["cc", *shim.CFLAGS, "-Werror", "-c", str(shim.SHIM_DIR / source),
+                        "-o", str(tmp_path / "werror.o")], check=True)
+    # One start-up library per process: a fixed soname that the shim needs, found beside it.
+    dynamic = subprocess.run(["readelf", "-d", str(first)], capture_output=True, text=True).stdout
+    assert f"Shared library: [{shim.START_LIBRARY_NAME}]" in dynamic
+    assert "[$ORIGIN]" in dynamic
+    own = subprocess.run(["readelf", "-d", str(start_library)], capture_output=True, text=True).stdout
+    assert f"Library soname: [{shim.START_LIBRARY_NAME}]" in own
     exported = subprocess.run(["nm", "-D", "--defined-only", str(first)],
                               capture_output=True, text=True).stdout
     for name in ("fmi2Instantiate", "fmi2DoStep", "fmi2GetTypesPlatform", "fmi2GetVersion",
@@ -168,17 +175,21 @@ def test_install_shim_layout(probe_fmu, tmp_path):
     lib = "binaries/linux64/ShimtestSlaveProbe.so"
     export = Path(pythonfmu.__file__).parent / "resources/binaries/linux64/libpythonfmu-export.so"
     assert after["binaries/linux64/pythonfmu-export.so"] == export.read_bytes()
-    assert after[lib] == shim.compile_shim(Path(os.environ["XDG_CACHE_HOME"]) / "fmu_kit").read_bytes()
+    compiled, start_library = shim.compile_shim(Path(os.environ["XDG_CACHE_HOME"]) / "fmu_kit")
+    assert after[lib] == compiled.read_bytes()
+    assert after[f"binaries/linux64/{shim.START_LIBRARY_NAME}"] == start_library.read_bytes()
+    assert after["resources/python_probe.py"] == shim.PROBE_PATH.read_bytes()
     assert after["binaries/win64/ShimtestSlaveProbe.dll"] == before["binaries/win64/ShimtestSlaveProbe.dll"]
     for name, data in before.items():
         if name != lib:
             assert after[name] == data, name
-    runtime = after["resources/python_runtime.txt"].decode().splitlines()
-    assert runtime[0].startswith("libpython=") and Path(runtime[0][10:]).is_file()
-    assert f"home={sys.base_prefix}" in runtime
-    paths = [line[5:] for line in runtime if line.startswith("path=")]
-    assert any(p.endswith("site-packages") for p in paths)
-    assert all(Path(p).is_dir() for p in paths)
+    # The interpreter only: no folder of the build (the venv, this checkout, a temporary folder).
+    runtime = dict(line.split("=", 1) for line in after["resources/python_runtime.txt"].decode().splitlines())
+    assert sorted(runtime) == ["abiflags", "executable", "home", "libpython", "version"]
+    assert runtime["executable"] == os.path.realpath(sys.executable) != sys.executable
+    assert Path(runtime["libpython"]).is_file()
+    assert runtime["home"] == sys.base_prefix != sys.prefix
+    assert runtime["version"] == f"{sys.version_info[0]}.{sys.version_info[1]}"
 
     # Installing twice keeps the original pythonfmu library.
     shim.install_shim(original)
@@ -452,15 +463,16 @@ def test_c_host_without_python_environment(host_exe, probe_dir):
 
 
 def test_c_host_with_missing_libpython(host_exe, probe_dir, tmp_path):
+    """The recorded libpython gone: another CPython of the machine runs the FMU, with a warning."""
     broken = tmp_path / "broken"
     shutil.copytree(probe_dir, broken)
     runtime = broken / "resources" / "python_runtime.txt"
-    text = runtime.read_text().splitlines()
-    text[0] = "libpython=/nonexistent/libpython3.99-missing.so"
+    text = [line if not line.startswith("libpython=") else "libpython=/nonexistent/libpython3.99-missing.so"
+            for line in runtime.read_text().splitlines()]
     runtime.write_text("\n".join(text) + "\n")
     result = _run_host(host_exe, broken)
-    assert result.returncode == 2, result.stdout + result.stderr   # NULL, no crash
-    assert "cannot load the Python library '/nonexistent/libpython3.99-missing.so'" in result.stdout
-    assert "python_runtime.txt" in result.stdout
-    assert "needs the Python it was built with" in result.stdout
-    assert "instantiate returned NULL" in result.stdout
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert [line for line in result.stdout.splitlines() if line.startswith("t=")] == [
+        "t=0.5 u=1.5 y=3", "t=1 u=3 y=6", "t=1.5 u=4.5 y=9"]
+    assert "fmi2Instantiate: the recorded interpreter" in result.stdout
+    assert "is missing; using /" in result.stdout

@@ -15,14 +15,15 @@
  *     fmi2Error (and a do_step that logs an error and returns False gives
  *     fmi2Error instead of fmi2Discard).
  *
- *  2. A self-sufficient Python.  pythonfmu's library leaves the Python C-API
- *     undefined and expects to be loaded into a Python process.  In any other
- *     process the shim loads the libpython named in
- *     resources/python_runtime.txt (RTLD_GLOBAL, so the inner library's
- *     undefined Py* symbols resolve against it), sets PYTHONHOME /
- *     PYTHONPATH (unless the user set them) and initialises the interpreter
- *     itself, before the inner library is even loaded, and never finalises
- *     it (see "Who owns the interpreter" below).
+ *  2. A self-sufficient, isolated Python.  pythonfmu's library leaves the
+ *     Python C-API undefined and expects to be loaded into a Python process.
+ *     Before the inner library is even loaded, the shim has
+ *     libfmukit-python.so.1 (fmukit_python.c, beside the shim, one copy per
+ *     process) make Python available: the process's own, or in a C host a
+ *     CPython it finds (the build's, or a compatible one of the machine),
+ *     loaded RTLD_GLOBAL (so the inner library's undefined Py* symbols
+ *     resolve against it) and started isolated, once per process whatever
+ *     the thread, and never finalised (see "Who owns the interpreter").
  *
  *  3. A call-sequence guard: a per-instance state machine following the FMI
  *     2.0 Co-Simulation state table.  Calls the standard forbids in the
@@ -48,10 +49,11 @@
  * the process was being destroyed, and unloading one FMU would finalise the
  * interpreter under every other FMU of the process.
  *
- * So in a process without an initialised Python the shim initialises it
- * itself, once, on the thread calling the first fmi2Instantiate:
- * Py_InitializeEx(0) (0: no Python signal handlers, the host keeps SIGINT
- * etc.), then PyEval_SaveThread() to release the GIL.  Every pythonfmu call
+ * So in a process without an initialised Python the shim's start-up library
+ * initialises it itself, once per process, on the thread calling the first
+ * fmi2Instantiate of any fmu_kit FMU: isolated, without Python signal
+ * handlers (the host keeps SIGINT etc.), then PyEval_SaveThread() to
+ * release the GIL.  Every pythonfmu call
  * takes the GIL with PyGILState_Ensure, which works on this thread (it finds
  * the saved thread state) and on any other.  pythonfmu's worker then sees
  * Py_IsInitialized() and returns at once: it neither initialises nor
@@ -125,7 +127,8 @@
  * environment variable FMU_KIT_SHIM_FORWARD_ALL=1 before fmi2Instantiate
  * forwards every call (for comparisons).
  *
- * Build: cc -O2 -Wall -Wextra -fPIC -shared fmi2_shim.c -o <id>.so -ldl
+ * Build: cc -O2 -Wall -Wextra -fPIC -shared fmi2_shim.c -o <id>.so
+ *        -L<dir> -l:libfmukit-python.so.1 -Wl,-rpath,'$ORIGIN' -ldl
  */
 
 #define _GNU_SOURCE /* dladdr, RTLD_DEFAULT */
@@ -140,13 +143,12 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/stat.h>
-#include <wchar.h>
 
 #include "fmi2Functions.h"
+#include "fmukit_python.h"
 
 /* File names agreed with fmu_kit/shim.py. */
 #define INNER_LIBRARY_NAME  "pythonfmu-export.so"
-#define RUNTIME_FILE_NAME   "python_runtime.txt"
 
 /* ------------------------------------------------------------------------ */
 /* The inner (original pythonfmu) library                                    */
@@ -184,10 +186,6 @@ static int python_resolved; /* resolve_python() has run (under load_lock) */
    by release_inner_py_state() at exit; see the top comment. */
 static void (*inner_finalize_py_state)(void);
 
-/* The thread state of the thread that initialised Python for a C host, saved
-   by PyEval_SaveThread and deliberately never restored: the shim never
-   finalises the interpreter (see the top comment). */
-static void *shim_main_thread_state;
 static pthread_mutex_t load_lock = PTHREAD_MUTEX_INITIALIZER;
 
 /* ------------------------------------------------------------------------ */
@@ -774,52 +772,6 @@ static int uri_to_path(const char *uri, char *path, size_t size)
     return 1;
 }
 
-/* Initialises the interpreter of libpython `lib` (a dlopen handle or
-   RTLD_DEFAULT) unless it is initialised already, and releases the GIL, so
-   that pythonfmu neither initialises nor finalises Python (see "Who owns the
-   interpreter" in the top comment).  Called with load_lock held, before the
-   inner library is loaded.  Returns 0 after logging why not. */
-static int initialize_python(const fmi2CallbackFunctions *functions, const char *instance,
-                             void *lib)
-{
-    int (*is_initialized)(void);
-    void (*initialize_ex)(int);
-    void *(*save_thread)(void);
-    void (*set_program_name)(const wchar_t *);
-
-    *(void **)(&is_initialized) = dlsym(lib, "Py_IsInitialized");
-    *(void **)(&initialize_ex) = dlsym(lib, "Py_InitializeEx");
-    *(void **)(&save_thread) = dlsym(lib, "PyEval_SaveThread");
-    *(void **)(&set_program_name) = dlsym(lib, "Py_SetProgramName");
-    if (is_initialized == NULL || initialize_ex == NULL || save_thread == NULL) {
-        host_log(functions, instance, fmi2Error,
-                 "fmi2Instantiate: the Python library lacks Py_IsInitialized, "
-                 "Py_InitializeEx or PyEval_SaveThread");
-        return 0;
-    }
-    if (is_initialized())
-        return 1; /* a Python process, or an earlier FMU of this process */
-
-    /* The program name pythonfmu's own initialisation used, so that the
-       slave sees the same sys.executable / sys.argv as before.  (Deprecated
-       in Python 3.11 but still there; skipped where it is gone.) */
-    if (set_program_name != NULL)
-        set_program_name(L"./PythonFMU");
-    /* 0: do not install Python's signal handlers in the host process.
-       PYTHONHOME / PYTHONPATH were set by the caller. */
-    initialize_ex(0);
-    if (!is_initialized()) {
-        host_log(functions, instance, fmi2Error,
-                 "fmi2Instantiate: Py_InitializeEx did not initialise Python");
-        return 0;
-    }
-    /* This thread now holds the GIL; release it for good.  pythonfmu takes it
-       with PyGILState_Ensure in every call, on this thread or any other.
-       The saved thread state is never restored (no Py_Finalize, ever). */
-    shim_main_thread_state = save_thread();
-    return 1;
-}
-
 /* atexit handler, registered right after the inner library is loaded so
    that it runs before pythonfmu's own static destructor of its PyState
    shared_ptr: releases that shared_ptr through finalizePythonInterpreter
@@ -837,100 +789,22 @@ static void release_inner_py_state(void)
         inner_finalize_py_state();
 }
 
-/* Makes the Python C-API available if the process has none (a C host).
-   Returns 0 after logging why not. */
+/* Makes the Python C-API available through the process-wide start-up of
+   libfmukit-python (fmukit_python.c: the process's own Python, or an
+   isolated CPython found for this FMU).  Logs what it says: why not (and
+   returns 0), or a warning. */
 static int ensure_python(const fmi2CallbackFunctions *functions, const char *instance,
                          const char *resources)
 {
-    char file_name[PATH_MAX + 32], line[PATH_MAX + 16];
-    char libpython[PATH_MAX] = "", home[PATH_MAX] = "";
-    char *pythonpath = NULL;
-    size_t pythonpath_len = 0;
-    char why[512] = "";
-    const char *base;
-    struct stat info;
-    FILE *file;
-    void *handle;
-
-    if (dlsym(RTLD_DEFAULT, "Py_IsInitialized") != NULL) {
-        /* libpython is already in the process: normally a Python process
-           (fmpy), whose initialised interpreter is simply used.  A host that
-           links libpython without initialising it gets it initialised here
-           rather than by pythonfmu's worker thread. */
-        return initialize_python(functions, instance, RTLD_DEFAULT);
-    }
-
-    snprintf(file_name, sizeof file_name, "%s/%s", resources, RUNTIME_FILE_NAME);
-    file = fopen(file_name, "r");
-    if (file == NULL) {
-        host_log(functions, instance, fmi2Error,
-                 "fmi2Instantiate: this process has no Python and '%s' (which names the "
-                 "Python this FMU needs) cannot be read", file_name);
+    char message[8192];
+    int result = fmukit_python_ensure_v1(resources, message, sizeof message);
+    if (result == FMUKIT_PYTHON_FAILED) {
+        host_log(functions, instance, fmi2Error, "fmi2Instantiate: %s", message);
         return 0;
     }
-    while (fgets(line, sizeof line, file) != NULL) {
-        char *value = strchr(line, '=');
-        if (value == NULL)
-            continue;
-        *value++ = '\0';
-        value[strcspn(value, "\r\n")] = '\0';
-        if (strcmp(line, "libpython") == 0) {
-            snprintf(libpython, sizeof libpython, "%s", value);
-        } else if (strcmp(line, "home") == 0) {
-            snprintf(home, sizeof home, "%s", value);
-        } else if (strcmp(line, "path") == 0 && *value != '\0') {
-            /* Join the path= lines with ':' into a PYTHONPATH value. */
-            size_t len = strlen(value);
-            char *grown = realloc(pythonpath, pythonpath_len + len + 2);
-            if (grown == NULL)
-                break;
-            pythonpath = grown;
-            if (pythonpath_len > 0)
-                pythonpath[pythonpath_len++] = ':';
-            memcpy(pythonpath + pythonpath_len, value, len + 1);
-            pythonpath_len += len;
-        }
-    }
-    fclose(file);
-
-    /* A wrong home makes Py_Initialize abort the whole process, so check it
-       before anything is loaded. */
-    if (home[0] != '\0' && getenv("PYTHONHOME") == NULL
-        && (stat(home, &info) != 0 || !S_ISDIR(info.st_mode))) {
-        host_log(functions, instance, fmi2Error,
-                 "fmi2Instantiate: the Python home '%s' named in resources/%s does not "
-                 "exist; this FMU needs the Python it was built with, or a matching one "
-                 "(edit that file or set PYTHONHOME)", home, RUNTIME_FILE_NAME);
-        free(pythonpath);
-        return 0;
-    }
-
-    /* The named file first; failing that its bare name, so that a matching
-       Python found through LD_LIBRARY_PATH also works. */
-    handle = libpython[0] ? dlopen(libpython, RTLD_NOW | RTLD_GLOBAL) : NULL;
-    if (handle == NULL)
-        snprintf(why, sizeof why, "%s", libpython[0] ? dlerror() : "no libpython= line");
-    base = strrchr(libpython, '/');
-    base = base ? base + 1 : libpython;
-    if (handle == NULL && base[0] != '\0')
-        handle = dlopen(base, RTLD_NOW | RTLD_GLOBAL);
-    if (handle == NULL) {
-        host_log(functions, instance, fmi2Error,
-                 "fmi2Instantiate: cannot load the Python library '%s' (%s). This FMU "
-                 "runs Python code and needs the Python it was built with (home '%s'), "
-                 "or a matching one: edit resources/%s inside the FMU to point at it, "
-                 "or set PYTHONHOME and LD_LIBRARY_PATH.",
-                 libpython[0] ? libpython : "(none given)", why, home, RUNTIME_FILE_NAME);
-        free(pythonpath);
-        return 0;
-    }
-    /* Read by Py_InitializeEx below; a user's own setting wins. */
-    if (home[0] != '\0')
-        setenv("PYTHONHOME", home, 0);
-    if (pythonpath != NULL)
-        setenv("PYTHONPATH", pythonpath, 0);
-    free(pythonpath);
-    return initialize_python(functions, instance, handle);
+    if (result == FMUKIT_PYTHON_WARNING)
+        host_log(functions, instance, fmi2Warning, "fmi2Instantiate: %s", message);
+    return 1;
 }
 
 /* The first line of <resources>/slavemodule.txt, the module pythonfmu imports

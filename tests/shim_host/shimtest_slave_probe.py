@@ -3,11 +3,12 @@
 Real input ``u``, Real output ``y = 2 u`` (computed by a getter), Integer
 parameter ``fail_mode``.  It reports problems through ``self.log`` with an
 error/discard status instead of raising, which is exactly what the shim turns
-into fmi2Error / fmi2Discard return values.
+into fmi2Error / fmi2Discard return values.  It imports the standard library
+only, as an FMU must: in a C host the shim's isolated interpreter has no
+site-packages.
 """
 import math
 
-import numpy as np  # proves site-packages is reachable, also in a C host
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Status
 
@@ -23,7 +24,7 @@ class ShimtestSlaveProbe(Fmi2Slave):
         self.register_variable(Real("u", causality=Fmi2Causality.input,
                                     setter=self._set_u))
         self.register_variable(Real("y", causality=Fmi2Causality.output,
-                                    getter=lambda: float(np.multiply(2.0, self.u))))
+                                    getter=lambda: 2.0 * self.u))
         self.register_variable(Integer("fail_mode", causality=Fmi2Causality.parameter,
                                        variability=Fmi2Variability.fixed))
 

@@ -11,6 +11,16 @@ if ! { ldconfig -p 2> /dev/null || /sbin/ldconfig -p 2> /dev/null || true; } | g
         echo "setup.sh: libtbb.so.12 is missing; install Debian's libtbb12 (root) for the ecos tests" >&2
     fi
 fi
+# The FMUs' portability test (tests/test_host_boundary.py) runs them on the system's CPython of the
+# same minor version (Debian's python3.X and libpython3.X), installed when missing.
+PYV="$("$PYTHON" -c 'import sys; print("%d.%d" % sys.version_info[:2])')"
+if [ ! -x "/usr/bin/python$PYV" ] || ! ls /usr/lib/*/"libpython$PYV.so.1.0" > /dev/null 2>&1; then
+    if [ "$(id -u)" = 0 ] && command -v apt-get > /dev/null; then
+        apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "python$PYV" "libpython$PYV" > /dev/null
+    else
+        echo "setup.sh: /usr/bin/python$PYV or libpython$PYV is missing; install Debian's python$PYV and libpython$PYV (root) for the portability tests" >&2
+    fi
+fi
 if [ ! -x .venv/bin/python ]; then
     "$PYTHON" -m venv .venv
 fi

@@ -13,12 +13,14 @@ the FMU's shim has to find and start a CPython by itself
 - the FMU copied away with its recorded interpreter gone finds the machine's
   ``python3.X`` and gives bit-identical outputs; with no CPython at all one
   message lists what was tried; ``FMU_KIT_PYTHON`` picks the interpreter;
-- a resource folder with spaces and non-ASCII characters works in the C locale.
+- a resource folder with spaces and non-ASCII characters works in the C locale;
+- and, in fmpy, two FMUs instantiated from two threads at once.
 """
 
 from __future__ import annotations
 
 import shutil
+import sys
 import subprocess
 from pathlib import Path
 
@@ -203,3 +205,41 @@ def test_resource_folder_with_spaces_and_non_ascii_characters_in_the_c_locale(ho
     moved = tmp_path / "Fahrzeug Lenkung" / "Kettenfahrzeug ÄÖÜ ß 履帯"
     shutil.copytree(folder, moved)
     assert _rows(_run_track(hosts, moved, guid, env={"LC_ALL": "C"})) == _rows(_run_track(hosts, folder, guid))
+
+
+_FMPY_THREADS = '''
+import sys, threading
+from fmu_kit.host import FmuFile
+files = {name: FmuFile(path) for name, path in zip(("TrackModule", "Chassis"), sys.argv[1:3])}
+barrier, results = threading.Barrier(2), {}
+
+def run(name, output):
+    barrier.wait()
+    instance = files[name].instantiate(name)
+    instance.initialize()
+    for k in range(3):
+        instance.step(k * 1e-3, 1e-3)
+    results[name] = instance.get(output)[0].hex()
+    instance.free()
+
+threads = [threading.Thread(target=run, args=item) for item in (("TrackModule", "F_L"), ("Chassis", "v_x_left"))]
+for thread in threads:
+    thread.start()
+for thread in threads:
+    thread.join()
+print(sorted(results.items()))
+for fmu in files.values():
+    fmu.close()
+'''
+
+
+def test_two_fmus_instantiated_from_two_threads_in_fmpy(built_fmus):
+    """The same in a fresh Python process through fmpy: 5 runs, each the same outputs."""
+    paths = [str(built_fmus[name]) for name in ("TrackModule", "Chassis")]
+    outputs = set()
+    for _ in range(5):
+        result = subprocess.run([sys.executable, "-c", _FMPY_THREADS, *paths], capture_output=True, text=True,
+                                timeout=120, cwd=Path(__file__).resolve().parents[1])
+        assert result.returncode == 0, result.stderr
+        outputs.add(result.stdout)
+    assert len(outputs) == 1 and "TrackModule" in outputs.pop()

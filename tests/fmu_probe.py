@@ -86,7 +86,7 @@ def main(argv: list[str]) -> None:
                 run["slave"].doStep(currentCommunicationPoint=step * 0.01, communicationStepSize=0.01)
     report = []
     for run in runs:
-        entry = {"fmu": run["fmu"]}
+        entry = {"fmu": run["fmu"], "unzip_dir": os.path.realpath(run["unzip_dir"])}
         if "error" in run:
             entry["error"] = run["error"]
         else:

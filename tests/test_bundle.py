@@ -1,0 +1,106 @@
+"""Each FMU carries exactly the modules it imports, under its private package names.
+
+:func:`fmu_kit.packaging.plan_bundle` computes, from the shell's imports,
+which modules an FMU bundles and their private names; these tests read every
+built FMU's zip against that plan, check that no build-time module and no
+plainly named package travels, and that the import rewriting keeps each
+import form's meaning and refuses those it cannot follow.
+"""
+
+from __future__ import annotations
+
+import ast
+import importlib.machinery
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+import build
+from fmu_kit.packaging import plan_bundle
+from fmu_kit.renaming import ImportRewriteError, import_closure, rename_imports
+
+ROOT = Path(__file__).resolve().parents[1]
+SUFFIX = importlib.machinery.EXTENSION_SUFFIXES[0]
+PLAIN = ("fmu_kit", "track_fmu", "vehicle_fmus", "pythonfmu")
+BUILD_TIME = ("fmu_kit.packaging", "fmu_kit.shim", "fmu_kit.host", "fmu_kit.model_description",
+              "fmu_kit.renaming", "fmu_kit.compiling", "track_fmu.verify", "vehicle_fmus.cli",
+              "vehicle_fmus.sweep", "vehicle_fmus.master", "vehicle_fmus.bench", "vehicle_fmus.ssp",
+              "pythonfmu.csvbuilder", "pythonfmu.deploy", "pythonfmu.__main__")
+
+
+@pytest.mark.parametrize("identifier, shell, packages", build.FMUS, ids=[row[0] for row in build.FMUS])
+def test_the_fmu_carries_exactly_its_import_closure(built_fmus, identifier, shell, packages):
+    plan = plan_bundle(shell, identifier, [ROOT / p for p in packages], build.COMPILED)
+    with zipfile.ZipFile(built_fmus[identifier]) as fmu:
+        resources = [name.removeprefix("resources/") for name in fmu.namelist() if name.startswith("resources/")]
+    in_packages = {name for name in resources if "/" in name}
+    expected = {plan.resource(module) for module in plan.modules}
+    expected |= {plan.resource(module).removesuffix(".py") + SUFFIX for module in plan.compiled}
+    assert in_packages == expected
+    assert f"{plan.entry_name}.py" in resources
+    assert {name.split("/")[0] for name in in_packages} <= set(plan.renames.values())
+    assert not [name for name in resources if name.split("/")[0].split(".")[0] in PLAIN]
+    for module in BUILD_TIME:
+        assert module not in plan.modules
+        top, _, rest = module.partition(".")
+        assert top not in plan.renames or not [name for name in in_packages if name.startswith(f"{plan.renames[top]}/{rest}.")], module
+    with zipfile.ZipFile(built_fmus[identifier]) as fmu:
+        assert fmu.read("resources/slavemodule.txt").decode().strip() == plan.entry_name
+
+
+def test_two_fmus_from_the_same_packages_get_different_names():
+    plans = [plan_bundle(shell, identifier, [ROOT / p for p in packages]) for identifier, shell, packages in build.FMUS]
+    names = [set(plan.renames.values()) | {plan.entry_name} for plan in plans]
+    assert all(a.isdisjoint(b) for k, a in enumerate(names) for b in names[k + 1:])
+
+
+def test_every_import_form_keeps_its_meaning_under_the_private_name(tmp_path):
+    package = tmp_path / "_private_pkg"
+    (package / "sub").mkdir(parents=True)
+    (package / "__init__.py").write_text("")
+    (package / "sub" / "__init__.py").write_text("from .leaf import VALUE\n")
+    (package / "sub" / "leaf.py").write_text("VALUE = 3\n")
+    source = "\n".join([
+        "import pkg",
+        "import pkg.sub.leaf",
+        "import pkg.sub.leaf as leaf, math",
+        "from pkg.sub import VALUE",
+        "from  pkg . sub . leaf import (VALUE as V,",
+        "                              VALUE as W)",
+        "import importlib",
+        "def late():",
+        "    from pkg.sub.leaf import VALUE",
+        "    return VALUE, importlib.import_module('pkg.sub.leaf').VALUE",
+        "print(pkg.sub.leaf.VALUE, leaf.VALUE, VALUE, V, W, *late(), math.pi > 3, __name__)",
+    ]) + "\n"
+    renamed = rename_imports(source, {"pkg": "_private_pkg"})
+    assert renamed.count("\n") == source.count("\n")
+    imported = [alias.name for node in ast.walk(ast.parse(renamed)) if isinstance(node, ast.Import)
+                for alias in node.names]
+    imported += [node.module for node in ast.walk(ast.parse(renamed)) if isinstance(node, ast.ImportFrom)]
+    assert not [name for name in imported if name.split(".")[0] == "pkg"]
+    (tmp_path / "script.py").write_text(renamed)
+    done = subprocess.run([sys.executable, "script.py"], cwd=tmp_path, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["3"] * 7 + ["True", "__main__"]
+
+
+@pytest.mark.parametrize("source", [
+    "from pkg import *\n",
+    "import importlib\nimportlib.import_module(name)\n",
+    "__import__('.sub', globals())\n",
+    "import pkg.missing\n",
+], ids=["star import from a package", "computed dynamic import", "relative dynamic import", "missing module"])
+def test_an_import_that_cannot_be_followed_fails_the_build(tmp_path, source):
+    (tmp_path / "pkg").mkdir()
+    (tmp_path / "pkg" / "__init__.py").write_text("")
+    with pytest.raises(ImportRewriteError):
+        import_closure(source, {"pkg": tmp_path / "pkg"})
+
+
+def test_an_import_split_over_lines_is_refused():
+    with pytest.raises(ImportRewriteError):
+        rename_imports("import pkg.\\\n    sub\n", {"pkg": "_private_pkg"})

@@ -52,6 +52,8 @@ PROBE_PATH = SHIM_DIR / "python_probe.py"
 INNER_LIBRARY_NAME = "pythonfmu-export.so"
 #: Resource file describing the Python the FMU was built with.
 RUNTIME_FILE_NAME = "python_runtime.txt"
+#: Resource file holding the FMU's GUID (the shim refuses another FMU's resources).
+GUID_FILE_NAME = "fmu_guid.txt"
 
 
 def _compiler() -> List[str]:
@@ -170,7 +172,10 @@ def install_shim(fmu_path: Path) -> None:
     ``resources/python_runtime.txt`` records the CPython running this build
     (see :func:`python_runtime_text`), which the shim starts when the importer
     is not a Python process, and ``resources/python_probe.py`` describes
-    another CPython when that one is missing.  Everything else, including the
+    another CPython when that one is missing, and ``resources/fmu_guid.txt``
+    holds the GUID of modelDescription.xml, which the shim compares with the
+    host's fmuGUID at fmi2Instantiate (so that a library pointed at another
+    FMU's resources refuses).  Everything else, including the
     ``binaries/win64`` pythonfmu DLL (no Windows shim can be built here), is
     copied unchanged.  Installing twice is harmless: the pythonfmu library
     already moved aside is kept and the shim is replaced.
@@ -188,11 +193,13 @@ def install_shim(fmu_path: Path) -> None:
     with zipfile.ZipFile(fmu_path) as zin:
         names = zin.namelist()
         identifier = _model_identifier(zin.read("modelDescription.xml"))
+        guid = ElementTree.fromstring(zin.read("modelDescription.xml")).get("guid") or ""
         shim_name = f"binaries/linux64/{identifier}.so"
         inner_name = f"binaries/linux64/{INNER_LIBRARY_NAME}"
         start_name = f"binaries/linux64/{START_LIBRARY_NAME}"
         runtime_name = f"resources/{RUNTIME_FILE_NAME}"
         probe_name = f"resources/{PROBE_PATH.name}"
+        guid_name = f"resources/{GUID_FILE_NAME}"
         if inner_name in names:
             inner_bytes = zin.read(inner_name)  # already shimmed: keep the original
         elif shim_name in names:
@@ -209,7 +216,8 @@ def install_shim(fmu_path: Path) -> None:
         try:
             with zipfile.ZipFile(tmp_name, "w", zipfile.ZIP_DEFLATED) as zout:
                 for info in zin.infolist():
-                    if info.filename in (shim_name, inner_name, start_name, runtime_name, probe_name):
+                    if info.filename in (shim_name, inner_name, start_name, runtime_name, probe_name,
+                                         guid_name):
                         continue
                     zout.writestr(info, zin.read(info.filename))
                 _write_executable(zout, shim_name, shim_path.read_bytes())
@@ -217,6 +225,7 @@ def install_shim(fmu_path: Path) -> None:
                 _write_executable(zout, start_name, start_path.read_bytes())
                 zout.writestr(runtime_name, runtime_text)
                 zout.writestr(probe_name, PROBE_PATH.read_bytes())
+                zout.writestr(guid_name, guid + "\n")
             shutil.move(tmp_name, fmu_path)
         finally:
             if os.path.exists(tmp_name):

@@ -14,6 +14,7 @@ import subprocess
 import sys
 import zipfile
 from pathlib import Path
+from xml.etree import ElementTree
 
 import pytest
 
@@ -190,6 +191,8 @@ def test_install_shim_layout(probe_fmu, tmp_path):
     assert Path(runtime["libpython"]).is_file()
     assert runtime["home"] == sys.base_prefix != sys.prefix
     assert runtime["version"] == f"{sys.version_info[0]}.{sys.version_info[1]}"
+    guid = ElementTree.fromstring(after["modelDescription.xml"]).get("guid")
+    assert after["resources/fmu_guid.txt"].decode() == guid + "\n"
 
     # Installing twice keeps the original pythonfmu library.
     shim.install_shim(original)
@@ -446,13 +449,13 @@ def host_exe(tmp_path_factory) -> Path:
     return exe
 
 
-def _run_host(host_exe: Path, fmu_dir: Path) -> subprocess.CompletedProcess:
-    return subprocess.run(["env", "-i", str(host_exe), str(fmu_dir), "ShimtestSlaveProbe"],
+def _run_host(host_exe: Path, fmu_dir: Path, guid: str) -> subprocess.CompletedProcess:
+    return subprocess.run(["env", "-i", str(host_exe), str(fmu_dir), "ShimtestSlaveProbe", guid],
                           capture_output=True, text=True, timeout=120)
 
 
-def test_c_host_without_python_environment(host_exe, probe_dir):
-    result = _run_host(host_exe, probe_dir)
+def test_c_host_without_python_environment(host_exe, probe_dir, probe_file):
+    result = _run_host(host_exe, probe_dir, probe_file.model_description.guid)
     assert result.returncode == 0, result.stdout + result.stderr
     lines = result.stdout.splitlines()
     assert [line for line in lines if line.startswith("t=")] == [
@@ -462,7 +465,7 @@ def test_c_host_without_python_environment(host_exe, probe_dir):
     assert lines[-1] == "host done"
 
 
-def test_c_host_with_missing_libpython(host_exe, probe_dir, tmp_path):
+def test_c_host_with_missing_libpython(host_exe, probe_dir, probe_file, tmp_path):
     """The recorded libpython gone: another CPython of the machine runs the FMU, with a warning."""
     broken = tmp_path / "broken"
     shutil.copytree(probe_dir, broken)
@@ -470,7 +473,7 @@ def test_c_host_with_missing_libpython(host_exe, probe_dir, tmp_path):
     text = [line if not line.startswith("libpython=") else "libpython=/nonexistent/libpython3.99-missing.so"
             for line in runtime.read_text().splitlines()]
     runtime.write_text("\n".join(text) + "\n")
-    result = _run_host(host_exe, broken)
+    result = _run_host(host_exe, broken, probe_file.model_description.guid)
     assert result.returncode == 0, result.stdout + result.stderr
     assert [line for line in result.stdout.splitlines() if line.startswith("t=")] == [
         "t=0.5 u=1.5 y=3", "t=1 u=3 y=6", "t=1.5 u=4.5 y=9"]

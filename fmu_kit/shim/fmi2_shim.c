@@ -38,6 +38,10 @@
  *     fmi2SetReal, fmi2SetInteger and fmi2DoStep of an fmu_kit slave go
  *     straight to its Python methods, without pythonfmu's per-call layer.
  *
+ *  6. Argument checks (see "Arguments" below): no argument a host passes
+ *     aborts or crashes the process, and fmi2Instantiate refuses another
+ *     FMU's GUID or resources.
+ *
  * Who owns the interpreter
  * ------------------------
  * Left alone, pythonfmu 0.7.0 initialises Python on first fmi2Instantiate:
@@ -127,6 +131,35 @@
  * environment variable FMU_KIT_SHIM_FORWARD_ALL=1 before fmi2Instantiate
  * forwards every call (for comparisons).
  *
+ * Arguments
+ * ---------
+ * fmi2Instantiate refuses (NULL, with an fmi2Error message when there is a
+ * logger) a NULL instanceName or fmuGUID (pythonfmu would abort the process
+ * building a std::string from NULL), and an FMU mix-up, by this rule: the
+ * host's fmuGUID must equal the GUID fmu_kit.shim.install_shim wrote into
+ * <resources>/fmu_guid.txt (so TrackModule's library pointed at Chassis's
+ * resources refuses, and so do resources without the file), and, when this
+ * library finds its own modelDescription.xml at <binary dir>/../../, the
+ * guid attribute of its fmiModelDescription.  NULL functions, a NULL logger
+ * (the FMU then tells nobody) and a NULL or unusable fmuResourceLocation
+ * (<fmu>/resources is taken) are accepted.
+ *
+ * Every other function refuses a NULL pointer it would have to read or
+ * write (vr, value, order, FMUstate, size, status values, ...) with fmi2Error
+ * and a message, and an array length (nvr, nUnknown, nKnown) greater than
+ * the number of ScalarVariable elements of that modelDescription.xml (1 << 20
+ * when it cannot be read): every variable once is the most a call can mean,
+ * and SIZE_MAX would have pythonfmu fail fatally or read far past the array.
+ * These refusals do nothing, not even change the state, like a call out of
+ * order; the nvr test is one comparison, the only cost in the direct calls.
+ * fmi2Get/SetBoolean and fmi2Get/SetString of an FMU without variables of
+ * that type (none of fmu_kit's has any) are answered here: nvr = 0 is
+ * fmi2OK, any reference is fmi2Error naming it, with no change of state
+ * (pythonfmu raises: fmi2Fatal).  A status inquiry the FMU cannot answer,
+ * anything but fmi2GetRealStatus(fmi2LastSuccessfulTime), is fmi2Discard
+ * with a message (FMI 2.0: a status that is not available), again without
+ * a change of state (pythonfmu 0.7.0 says fmi2Error, "not supported").
+ *
  * Build: cc -O2 -Wall -Wextra -fPIC -shared fmi2_shim.c -o <id>.so
  *        -L<dir> -l:libfmukit-python.so.1 -Wl,-rpath,'$ORIGIN' -ldl
  */
@@ -149,6 +182,11 @@
 
 /* File names agreed with fmu_kit/shim.py. */
 #define INNER_LIBRARY_NAME  "pythonfmu-export.so"
+#define GUID_FILE_NAME      "fmu_guid.txt"
+
+/* The most values one call may name when the FMU's modelDescription.xml
+   cannot be read (see "Arguments" in the top comment). */
+#define MAX_NVR_WITHOUT_DESCRIPTION ((size_t)1 << 20)
 
 /* ------------------------------------------------------------------------ */
 /* The inner (original pythonfmu) library                                    */
@@ -232,6 +270,12 @@ typedef struct {
     int inner_fatal;                  /* the inner library itself returned
                                          fmi2Fatal: its instance is unusable  */
     char *name;                       /* instance name (our copy)              */
+    size_t max_nvr;                   /* the most values one call may name (see
+                                         "Arguments" in the top comment)      */
+    int counted_variables;            /* max_nvr is the number of variables   */
+    int answers_booleans;             /* the FMU has no Boolean variables: the
+                                         shim answers fmi2Get/SetBoolean      */
+    int answers_strings;              /* ... and String ones                  */
     char entry[256];                  /* the FMU's entry module (slavemodule.txt) */
 
     /* The host's logger, kept to forward messages to. */
@@ -425,6 +469,26 @@ static fmi2Status null_argument(const Shim *s, const char *fn, const char *what)
     do {                                                \
         if ((ptr) == NULL)                              \
             return null_argument(s, fn, #ptr);          \
+    } while (0)
+
+/* An array length no call of this FMU can mean (see "Arguments" in the top
+   comment), refused like a NULL argument: before anything is read, and
+   without a change of state. */
+static fmi2Status too_many_values(const Shim *s, const char *fn, const char *what, size_t n)
+{
+    if (s->counted_variables)
+        shim_log(s, fmi2Error, "%s: %s = %zu is more than the %zu variables of this FMU; "
+                 "call ignored", fn, what, n, s->max_nvr);
+    else
+        shim_log(s, fmi2Error, "%s: %s = %zu is more than %zu, the most values one call "
+                 "may name; call ignored", fn, what, n, s->max_nvr);
+    return fmi2Error;
+}
+
+#define REQUIRE_COUNT(fn, n)                                \
+    do {                                                    \
+        if ((n) > s->max_nvr)                               \
+            return too_many_values(s, fn, #n, (n));         \
     } while (0)
 
 /* Forwards one inner call: clears the per-call log status, evaluates the
@@ -824,6 +888,130 @@ static void read_entry_module(const char *resources, char *entry, size_t size)
     fclose(file);
 }
 
+/* The whole of a text file (NUL-terminated, to be freed), NULL if unreadable. */
+static char *read_file(const char *file_name)
+{
+    FILE *file = fopen(file_name, "rb");
+    char *text = NULL;
+    long length;
+    if (file == NULL)
+        return NULL;
+    if (fseek(file, 0, SEEK_END) == 0 && (length = ftell(file)) >= 0
+        && fseek(file, 0, SEEK_SET) == 0 && (text = malloc((size_t)length + 1)) != NULL) {
+        if (fread(text, 1, (size_t)length, file) == (size_t)length) {
+            text[length] = '\0';
+        } else {
+            free(text);
+            text = NULL;
+        }
+    }
+    fclose(file);
+    return text;
+}
+
+/* The number of elements <tag ...> in `xml`. */
+static size_t count_elements(const char *xml, const char *tag)
+{
+    size_t n = 0, len = strlen(tag);
+    const char *p;
+    for (p = strstr(xml, tag); p != NULL; p = strstr(p + len, tag)) {
+        char next = p[len];
+        if (next == ' ' || next == '\t' || next == '\r' || next == '\n' || next == '>'
+            || next == '/')
+            n++;
+    }
+    return n;
+}
+
+/* The value of attribute `name` of the first element <tag ...> in `xml`
+   (without entity decoding: a GUID has none), into `value`.  Returns 0 if
+   there is no such element or attribute. */
+static int xml_attribute(const char *xml, const char *tag, const char *name, char *value,
+                         size_t size)
+{
+    const char *p = strstr(xml, tag), *end;
+    size_t len = strlen(name);
+    if (p == NULL)
+        return 0;
+    end = strchr(p, '>');
+    for (p += strlen(tag); end != NULL && p < end; p++) {
+        const char *q = p + 1 + len;
+        char quote;
+        const char *close;
+        if (!(*p == ' ' || *p == '\t' || *p == '\r' || *p == '\n')
+            || strncmp(p + 1, name, len) != 0)
+            continue;
+        while (*q == ' ' || *q == '\t' || *q == '\r' || *q == '\n')
+            q++;
+        if (*q++ != '=')
+            continue;
+        while (*q == ' ' || *q == '\t' || *q == '\r' || *q == '\n')
+            q++;
+        quote = *q++;
+        if ((quote != '"' && quote != '\'') || (close = strchr(q, quote)) == NULL
+            || close > end || (size_t)(close - q) >= size)
+            return 0;
+        memcpy(value, q, (size_t)(close - q));
+        value[close - q] = '\0';
+        return 1;
+    }
+    return 0;
+}
+
+/* Which FMU the host, this library and the resources belong to (see
+   "Arguments" in the top comment): refuses (0, after logging why) unless
+   fmuGUID equals the GUID the build wrote into the resources and, when this
+   library's own <fmu>/modelDescription.xml is there, its GUID.  Sets the
+   instance's limit on array lengths and whether it answers Boolean and
+   String accesses itself from that modelDescription.xml. */
+static int check_identity(const fmi2CallbackFunctions *functions, const char *instance,
+                          const char *guid, const char *dir, const char *resources, Shim *s)
+{
+    char file_name[PATH_MAX + 64], own[128], theirs[128];
+    char *text;
+
+    s->max_nvr = MAX_NVR_WITHOUT_DESCRIPTION;
+    snprintf(file_name, sizeof file_name, "%s/../../modelDescription.xml", dir);
+    text = read_file(file_name);
+    if (text != NULL) {
+        int found = xml_attribute(text, "<fmiModelDescription", "guid", own, sizeof own);
+        size_t variables = count_elements(text, "<ScalarVariable");
+        if (variables > 0) {
+            s->max_nvr = variables;
+            s->counted_variables = 1;
+            s->answers_booleans = count_elements(text, "<Boolean") == 0;
+            s->answers_strings = count_elements(text, "<String") == 0;
+        }
+        free(text);
+        if (!found) {
+            host_log(functions, instance, fmi2Error, "fmi2Instantiate: %s has no guid "
+                     "attribute; refused", file_name);
+            return 0;
+        }
+        if (strcmp(guid, own) != 0) {
+            host_log(functions, instance, fmi2Error, "fmi2Instantiate: fmuGUID '%s' is not "
+                     "this FMU's GUID '%s' (its modelDescription.xml); refused", guid, own);
+            return 0;
+        }
+    }
+    snprintf(file_name, sizeof file_name, "%s/%s", resources, GUID_FILE_NAME);
+    text = read_file(file_name);
+    if (text == NULL) {
+        host_log(functions, instance, fmi2Error, "fmi2Instantiate: the resources '%s' are "
+                 "not this FMU's: they have no %s; refused", resources, GUID_FILE_NAME);
+        return 0;
+    }
+    snprintf(theirs, sizeof theirs, "%.*s", (int)strcspn(text, "\r\n"), text);
+    free(text);
+    if (strcmp(guid, theirs) != 0) {
+        host_log(functions, instance, fmi2Error, "fmi2Instantiate: the resources '%s' are "
+                 "those of the FMU with GUID '%s', not of this one (fmuGUID '%s'); refused",
+                 resources, theirs, guid);
+        return 0;
+    }
+    return 1;
+}
+
 static int load_inner(const fmi2CallbackFunctions *functions, const char *instance,
                       const char *dir)
 {
@@ -887,8 +1075,19 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
 {
     char dir[PATH_MAX], resources[PATH_MAX], resource_uri[PATH_MAX + 8];
     int ready;
-    Shim *s;
+    Shim *s, identity = {0};
 
+    /* FMI 2.0 requires both (pythonfmu would abort the process building a
+       std::string from NULL). */
+    if (instanceName == NULL) {
+        host_log(functions, "", fmi2Error, "fmi2Instantiate: instanceName is NULL; refused");
+        return NULL;
+    }
+    if (fmuGUID == NULL) {
+        host_log(functions, instanceName, fmi2Error, "fmi2Instantiate: fmuGUID is NULL; "
+                 "refused");
+        return NULL;
+    }
     if (fmuType != fmi2CoSimulation) {
         host_log(functions, instanceName, fmi2Error,
                  "fmi2Instantiate: this FMU supports Co-Simulation only");
@@ -907,6 +1106,8 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         host_log(functions, instanceName, fmi2Error, "fmi2Instantiate: path too long");
         return NULL;
     }
+    if (!check_identity(functions, instanceName, fmuGUID, dir, resources, &identity))
+        return NULL;
 
     pthread_mutex_lock(&load_lock);
     ready = inner_loaded || (ensure_python(functions, instanceName, resources)
@@ -920,7 +1121,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         return NULL;
 
     s = calloc(1, sizeof *s);
-    if (s == NULL || (s->name = strdup(instanceName ? instanceName : "")) == NULL) {
+    if (s == NULL || (s->name = strdup(instanceName)) == NULL) {
         free(s);
         host_log(functions, instanceName, fmi2Error, "fmi2Instantiate: out of memory");
         return NULL;
@@ -931,6 +1132,10 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     }
     s->host_logging_on = loggingOn;
     s->state = ST_INSTANTIATED;
+    s->max_nvr = identity.max_nvr;
+    s->counted_variables = identity.counted_variables;
+    s->answers_booleans = identity.answers_booleans;
+    s->answers_strings = identity.answers_strings;
     read_entry_module(resources, s->entry, sizeof s->entry);
     {
         /* The struct has const members: build it, then copy it in place. */
@@ -1053,17 +1258,10 @@ fmi2Status fmi2Reset(fmi2Component c)
 #define VALUE_ACCESS_CHECKS(Name, allowed)                                          \
         GUARD("fmi2" #Name, allowed);                                               \
         if (nvr > 0) {                                                              \
+            REQUIRE_COUNT("fmi2" #Name, nvr);                                       \
             REQUIRE("fmi2" #Name, vr);                                              \
             REQUIRE("fmi2" #Name, value);                                           \
         }
-
-#define DEFINE_VALUE_ACCESS(Name, ValueType, allowed)                               \
-    fmi2Status fmi2##Name(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, \
-                          ValueType value[])                                        \
-    {                                                                               \
-        VALUE_ACCESS_CHECKS(Name, allowed)                                          \
-        return FORWARD(Name(s->inner, vr, nvr, value), KEEP_STATE, KEEP_STATE);     \
-    }
 
 #define DEFINE_DIRECT_VALUE_ACCESS(Name, ValueType, allowed, direct)                \
     fmi2Status fmi2##Name(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, \
@@ -1085,10 +1283,44 @@ DEFINE_DIRECT_VALUE_ACCESS(SetReal,    const fmi2Real,    MASK_SET,
                            direct_set(s, "fmi2SetReal", py.set_real, vr, nvr, value, NULL))
 DEFINE_DIRECT_VALUE_ACCESS(SetInteger, const fmi2Integer, MASK_SET,
                            direct_set(s, "fmi2SetInteger", py.set_integer, vr, nvr, NULL, value))
-DEFINE_VALUE_ACCESS(GetBoolean, fmi2Boolean,       MASK_GET)
-DEFINE_VALUE_ACCESS(GetString,  fmi2String,        MASK_GET)
-DEFINE_VALUE_ACCESS(SetBoolean, const fmi2Boolean, MASK_SET)
-DEFINE_VALUE_ACCESS(SetString,  const fmi2String,  MASK_SET)
+
+/* A Boolean or String access (nvr > 0) of an FMU without variables of that
+   type (see "Arguments" in the top comment): every reference names no such
+   variable.  Refused with the references named, without a change of state,
+   as pythonfmu would raise (fmi2Fatal). */
+static fmi2Status no_variable_of_type(const Shim *s, const char *fn, const char *type,
+                                      const fmi2ValueReference vr[], size_t nvr)
+{
+    char refs[128];
+    size_t i, used = 0;
+    for (i = 0; i < nvr && i < 8; i++)
+        used += (size_t)snprintf(refs + used, sizeof refs - used, "%s%u", i ? ", " : "",
+                                 (unsigned)vr[i]);
+    if (i < nvr)
+        snprintf(refs + used, sizeof refs - used, ", ... (%zu in all)", nvr);
+    shim_log(s, fmi2Error, "%s: value reference%s %s: this FMU has no %s variables; "
+             "call ignored", fn, nvr > 1 ? "s" : "", refs, type);
+    return fmi2Error;
+}
+
+/* The Boolean and String ones: answered here when the FMU has no variable of
+   the type (`answers`), forwarded otherwise. */
+#define DEFINE_OPTIONAL_VALUE_ACCESS(Name, ValueType, allowed, answers, type)        \
+    fmi2Status fmi2##Name(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, \
+                          ValueType value[])                                        \
+    {                                                                               \
+        VALUE_ACCESS_CHECKS(Name, allowed)                                          \
+        if (!s->answers)                                                            \
+            return FORWARD(Name(s->inner, vr, nvr, value), KEEP_STATE, KEEP_STATE); \
+        if (nvr == 0)                                                               \
+            return fmi2OK;                                                          \
+        return no_variable_of_type(s, "fmi2" #Name, type, vr, nvr);                 \
+    }
+
+DEFINE_OPTIONAL_VALUE_ACCESS(GetBoolean, fmi2Boolean,       MASK_GET, answers_booleans, "Boolean")
+DEFINE_OPTIONAL_VALUE_ACCESS(GetString,  fmi2String,        MASK_GET, answers_strings, "String")
+DEFINE_OPTIONAL_VALUE_ACCESS(SetBoolean, const fmi2Boolean, MASK_SET, answers_booleans, "Boolean")
+DEFINE_OPTIONAL_VALUE_ACCESS(SetString,  const fmi2String,  MASK_SET, answers_strings, "String")
 
 /* ------------------------------------------------------------------------ */
 /* FMU state                                                                 */
@@ -1163,6 +1395,7 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, si
     GUARD("fmi2SerializedFMUstateSize", MASK_SETTABLE);
     REQUIRE("fmi2SerializedFMUstateSize", FMUstate);
     REQUIRE("fmi2SerializedFMUstateSize", size);
+    REQUIRE("fmi2SerializedFMUstateSize", w->inner); /* a failed in-place update */
     status = FORWARD(SerializedFMUstateSize(s->inner, w->inner, size), KEEP_STATE, KEEP_STATE);
     if (status <= fmi2Warning)
         *size += SERIAL_HEADER_SIZE;
@@ -1178,6 +1411,7 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate,
     GUARD("fmi2SerializeFMUstate", MASK_SETTABLE);
     REQUIRE("fmi2SerializeFMUstate", FMUstate);
     REQUIRE("fmi2SerializeFMUstate", serializedState);
+    REQUIRE("fmi2SerializeFMUstate", w->inner);
     if (size < SERIAL_HEADER_SIZE) {
         shim_log(s, fmi2Error, "fmi2SerializeFMUstate: buffer of %zu bytes is too small",
                  size);
@@ -1231,6 +1465,16 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c,
                                         const fmi2Real dvKnown[], fmi2Real dvUnknown[])
 {
     GUARD("fmi2GetDirectionalDerivative", MASK_GET);
+    if (nUnknown > 0) {
+        REQUIRE_COUNT("fmi2GetDirectionalDerivative", nUnknown);
+        REQUIRE("fmi2GetDirectionalDerivative", vUnknown_ref);
+        REQUIRE("fmi2GetDirectionalDerivative", dvUnknown);
+    }
+    if (nKnown > 0) {
+        REQUIRE_COUNT("fmi2GetDirectionalDerivative", nKnown);
+        REQUIRE("fmi2GetDirectionalDerivative", vKnown_ref);
+        REQUIRE("fmi2GetDirectionalDerivative", dvKnown);
+    }
     return FORWARD(GetDirectionalDerivative(s->inner, vUnknown_ref, nUnknown, vKnown_ref,
                                             nKnown, dvKnown, dvUnknown),
                    KEEP_STATE, KEEP_STATE);
@@ -1240,11 +1484,21 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c,
 /* FMI 2.0 functions: Co-Simulation                                          */
 /* ------------------------------------------------------------------------ */
 
+/* The arguments of fmi2SetRealInputDerivatives / fmi2GetRealOutputDerivatives. */
+#define DERIVATIVE_CHECKS(fn)               \
+    if (nvr > 0) {                          \
+        REQUIRE_COUNT(fn, nvr);             \
+        REQUIRE(fn, vr);                    \
+        REQUIRE(fn, order);                 \
+        REQUIRE(fn, value);                 \
+    }
+
 fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
                                        size_t nvr, const fmi2Integer order[],
                                        const fmi2Real value[])
 {
     GUARD("fmi2SetRealInputDerivatives", MASK_SET);
+    DERIVATIVE_CHECKS("fmi2SetRealInputDerivatives");
     return FORWARD(SetRealInputDerivatives(s->inner, vr, nvr, order, value),
                    KEEP_STATE, KEEP_STATE);
 }
@@ -1254,6 +1508,7 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
                                         fmi2Real value[])
 {
     GUARD("fmi2GetRealOutputDerivatives", MASK_OUTPUT_DERIVS);
+    DERIVATIVE_CHECKS("fmi2GetRealOutputDerivatives");
     return FORWARD(GetRealOutputDerivatives(s->inner, vr, nvr, order, value),
                    KEEP_STATE, KEEP_STATE);
 }
@@ -1282,13 +1537,32 @@ fmi2Status fmi2CancelStep(fmi2Component c)
     return FORWARD(CancelStep(s->inner), KEEP_STATE, KEEP_STATE);
 }
 
-/* fmi2Get{,Real,Integer,Boolean,String}Status: identical apart from types. */
+/* A status the FMU cannot give: fmi2Discard (FMI 2.0 section 4.2.3: a status
+   that is not available gives fmi2Discard), with a message and without a
+   change of state.  pythonfmu 0.7.0 answers only fmi2LastSuccessfulTime; for
+   anything else it logs "not supported" and returns fmi2Error (and the shim
+   would move the instance to the error state). */
+static fmi2Status status_unavailable(const Shim *s, const char *fn, fmi2StatusKind kind)
+{
+    static const char *const names[] = {"fmi2DoStepStatus", "fmi2PendingStatus",
+                                        "fmi2LastSuccessfulTime", "fmi2Terminated"};
+    if ((unsigned)kind < sizeof names / sizeof names[0])
+        shim_log(s, fmi2Discard, "%s: status %s is not available from this FMU", fn,
+                 names[kind]);
+    else
+        shim_log(s, fmi2Discard, "%s: %d is not an fmi2StatusKind", fn, (int)kind);
+    return fmi2Discard;
+}
+
+/* fmi2Get{,Integer,Boolean,String}Status: identical apart from types, and
+   never available (the slave is synchronous: no fmi2Pending, no asynchronous
+   step to ask about, and no way to say it wants to terminate). */
 #define DEFINE_STATUS_INQUIRY(Name, ValueType)                                     \
     fmi2Status fmi2##Name(fmi2Component c, const fmi2StatusKind kind, ValueType *value) \
     {                                                                              \
         GUARD("fmi2" #Name, MASK_GET_STATUS);                                      \
         REQUIRE("fmi2" #Name, value);                                              \
-        return FORWARD(Name(s->inner, kind, value), KEEP_STATE, KEEP_STATE);       \
+        return status_unavailable(s, "fmi2" #Name, kind);                          \
     }
 
 DEFINE_STATUS_INQUIRY(GetStatus,        fmi2Status)
@@ -1297,11 +1571,13 @@ DEFINE_STATUS_INQUIRY(GetBooleanStatus, fmi2Boolean)
 DEFINE_STATUS_INQUIRY(GetStringStatus,  fmi2String)
 
 /* pythonfmu's layer keeps fmi2LastSuccessfulTime at its doStep; after direct
-   steps the shim knows it instead. */
+   steps the shim knows it instead.  The other kinds are not available. */
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Real *value)
 {
     GUARD("fmi2GetRealStatus", MASK_GET_STATUS);
     REQUIRE("fmi2GetRealStatus", value);
+    if (kind != fmi2LastSuccessfulTime)
+        return status_unavailable(s, "fmi2GetRealStatus", kind);
     if (s->stepped_directly && kind == fmi2LastSuccessfulTime) {
         *value = s->last_successful_time;
         return fmi2OK;

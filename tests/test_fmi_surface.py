@@ -1,0 +1,222 @@
+"""The FMI 2.0 surface of the shim against careless and hostile hosts.
+
+tests/c_host_fmus/surface_host.c, compiled here and run under ``env -i``,
+calls a real FMU (TrackModule; Chassis's resources for the mix-up) the way
+a careless host would: fmi2Instantiate with NULL or wrong arguments, every
+function with NULL pointers and absurd array lengths, Boolean and String
+accesses of an FMU without such variables, every status inquiry, and
+serialised states with one bit flipped.  The host must survive every call,
+each refusal must be fmi2Error (fmi2Discard for a status that is not
+available) with a message naming the call, and the instance must go on.
+fmpy (in this process) checks the same through its own calls where it has
+them.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import re
+import subprocess
+from pathlib import Path
+
+import pytest
+from fmpy.fmi2 import (FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2CoSimulation,
+                       fmi2DoStepStatus, fmi2False, fmi2LastSuccessfulTime, fmi2PendingStatus, fmi2Terminated)
+from fmpy.logging import addLoggerProxy
+
+from fmu_kit import shim
+from fmu_kit.host import FMICallException, FmuFile
+
+HOST_SOURCE = Path(__file__).resolve().parent / "c_host_fmus" / "surface_host.c"
+OK, DISCARD, ERROR, FATAL = 0, 2, 3, 4
+LOG = re.compile(r"\[log (\d) (\S*) (\S*)\] (.*)")
+
+
+@pytest.fixture(scope="module")
+def surface_host(tmp_path_factory) -> Path:
+    """The C host, compiled with the machine's compiler (``cc``) and nothing but libdl."""
+    exe = tmp_path_factory.mktemp("surface_host") / "surface_host"
+    subprocess.run(["cc", "-O2", "-Wall", "-Wextra", "-Werror", f"-I{shim.SHIM_DIR}", str(HOST_SOURCE),
+                    "-o", str(exe), "-ldl"], check=True)
+    return exe
+
+
+def run(surface_host: Path, fmu: FmuFile, scenario: str, *arguments, guid: str | None = None):
+    """Runs one scenario under ``env -i``: {label: [result, messages logged during the call]} in order."""
+    result = subprocess.run(["env", "-i", str(surface_host), fmu.unzip_dir, fmu.model_description.coSimulation
+                             .modelIdentifier, guid or fmu.model_description.guid, scenario, *map(str, arguments)],
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr
+    lines = result.stdout.splitlines()
+    assert lines[-1] == "host done", result.stdout[-3000:] + result.stderr
+    calls, pending = {}, []
+    for line in lines:
+        log = LOG.fullmatch(line)
+        if log:
+            pending.append((int(log.group(1)), log.group(4)))
+        elif line.startswith("call "):
+            pending = []
+        elif ": " in line:
+            label, value = line.split(": ", 1)
+            calls[label] = [int(value) if value.lstrip("-").isdigit() else value, pending]
+            pending = []
+    return calls
+
+
+def refused(calls: dict, label: str, function: str, status: int = ERROR, *words: str) -> None:
+    """`label` returned `status` with a message of that status naming `function` (and `words`)."""
+    result, messages = calls[label]
+    assert result == status, (label, calls[label])
+    assert any(level == status and function in text and all(w in text for w in words) for level, text in messages), \
+        (label, messages)
+
+
+def test_instantiate_refuses_null_and_foreign_arguments_in_a_c_host(surface_host, fmu_files):
+    track, chassis = fmu_files["TrackModule"], fmu_files["Chassis"]
+    own, theirs = track.model_description.guid, chassis.model_description.guid
+    calls = run(surface_host, track, "instantiate", Path(chassis.unzip_dir) / "resources")
+    for label, words in (("null instanceName", ["instanceName is NULL"]), ("null fmuGUID", ["fmuGUID is NULL"]),
+                         ("wrong fmuGUID", ["{00000000-0000-0000-0000-000000000000}", own]),
+                         ("other resources", [theirs, own, "resources"])):
+        result, messages = calls[label]
+        assert result == "NULL", (label, calls[label])
+        assert any(level == ERROR and "fmi2Instantiate" in text and all(w in text for w in words)
+                   for level, text in messages), (label, messages)
+    # What the standard leaves to the FMU, or what a host may leave out, works.
+    for label in ("null functions", "null logger", "null fmuResourceLocation", "good"):
+        assert calls[label][0] == "instance", (label, calls[label])
+    assert calls["terminate"][0] == OK and calls["step"][0] == OK
+
+
+def test_instantiate_refuses_a_wrong_guid_and_another_fmus_resources_in_fmpy(fmu_files):
+    track, chassis = fmu_files["TrackModule"], fmu_files["Chassis"]
+    md = track.model_description
+
+    def instantiate(guid, resources):
+        messages = []
+        slave = FMU2Slave(guid=guid, unzipDirectory=track.unzip_dir, modelIdentifier=md.coSimulation.modelIdentifier,
+                          instanceName="fmpy")
+        logger = fmi2CallbackLoggerTYPE(lambda env, name, status, category, text: messages.append(
+            (status, text.decode())))
+        callbacks = fmi2CallbackFunctions()
+        callbacks.logger = logger
+        addLoggerProxy(ctypes.byref(callbacks))
+        slave.callbacks = callbacks
+        slave.component = slave.fmi2Instantiate(b"fmpy", fmi2CoSimulation, guid.encode(),
+                                                Path(resources).as_uri().encode(), ctypes.byref(callbacks),
+                                                fmi2False, fmi2False)
+        return (slave if slave.component else None), messages
+
+    wrong = "{%s}" % ("1" * 8 + "-1111-1111-1111-" + "1" * 12)
+    slave, messages = instantiate(wrong, Path(track.unzip_dir) / "resources")
+    assert slave is None
+    assert any(status == ERROR and wrong in text and md.guid in text for status, text in messages), messages
+    slave, messages = instantiate(md.guid, Path(chassis.unzip_dir) / "resources")
+    assert slave is None
+    assert any(status == ERROR and chassis.model_description.guid in text and md.guid in text
+               for status, text in messages), messages
+    slave, messages = instantiate(md.guid, Path(track.unzip_dir) / "resources")
+    assert slave is not None and not messages
+    slave.setupExperiment(startTime=0.0)
+    slave.enterInitializationMode()
+    slave.exitInitializationMode()
+    slave.doStep(0.0, 1e-3)
+    slave.terminate()
+    slave.freeInstance()
+
+
+def test_every_null_argument_is_an_error_with_a_message_and_the_instance_goes_on(surface_host, track_fmu):
+    calls = run(surface_host, track_fmu, "nulls")
+    allowed = {"FreeFMUstate", "FreeFMUstate of NULL", "SetDebugLogging category"}  # NULL is allowed there
+    model_exchange = {"NewDiscreteStates", "CompletedIntegratorStep", "GetDerivatives", "SetContinuousStates"}
+    tried = [label for label in calls if label not in ("setup", "enter", "exit", "get state", "free state",
+                                                       "final step", "terminate")]
+    assert len(tried) == 47
+    for label in tried:
+        function = "fmi2" + label.split()[0]
+        if label in allowed:
+            assert calls[label][0] == OK, (label, calls[label])
+        elif label in model_exchange:
+            refused(calls, label, function, ERROR, "Model Exchange")
+        else:
+            refused(calls, label, function, ERROR, "is NULL")
+    assert calls["final step"][0] == OK and calls["terminate"][0] == OK
+
+
+def test_an_absurd_nvr_is_an_error_in_every_function_and_the_instance_goes_on(surface_host, track_fmu):
+    variables = track_fmu.model_description.modelVariables
+    output = next(v for v in variables if v.causality == "output" and v.type == "Real")
+    inputs = next(v for v in variables if v.causality == "input" and v.type == "Real")
+    calls = run(surface_host, track_fmu, "nvr", len(variables), output.valueReference, inputs.valueReference)
+    assert calls["GetReal limit"][0] == OK and calls["SetReal limit"][0] == OK  # every variable once is fine
+    functions = ("GetReal", "SetReal", "GetInteger", "SetInteger", "GetBoolean", "SetBoolean", "GetString",
+                 "SetString", "GetDirectionalDerivative", "SetRealInputDerivatives", "GetRealOutputDerivatives")
+    for length in ("limit+1", "SIZE_MAX/8", "SIZE_MAX"):
+        for function in functions:
+            refused(calls, f"{function} {length}", "fmi2" + function, ERROR,
+                    f"more than the {len(variables)} variables")
+    assert calls["final step"][0] == OK and calls["terminate"][0] == OK
+
+
+def test_boolean_and_string_accesses_are_errors_naming_the_reference_in_a_c_host(surface_host, track_fmu):
+    vr = track_fmu.variables["v_x"].valueReference
+    calls = run(surface_host, track_fmu, "types", vr)
+    for function, kind in (("GetBoolean", "Boolean"), ("SetBoolean", "Boolean"), ("GetString", "String"),
+                           ("SetString", "String")):
+        refused(calls, function, "fmi2" + function, ERROR, f"value reference {vr}:", f"no {kind} variables")
+        assert calls[f"{function} none"][0] == OK  # nvr = 0
+    refused(calls, "GetBoolean unknown", "fmi2GetBoolean", ERROR, f"4000000000, {vr}")
+    refused(calls, "SetString unknown", "fmi2SetString", ERROR, f"4000000000, {vr}")
+    assert calls["boolean value"][0] == 1  # not written
+    assert calls["final step"][0] == OK and calls["terminate"][0] == OK
+
+
+def test_boolean_and_string_accesses_are_errors_in_fmpy(track_fmu, instantiate):
+    instance = instantiate(track_fmu, "typed")
+    instance.initialize()
+    s = instance.slave
+    vr = track_fmu.variables["v_x"].valueReference
+    for call, arguments in ((s.getBoolean, ([vr],)), (s.setBoolean, ([vr], [True])), (s.getString, ([vr],)),
+                            (s.setString, ([vr], ["x"]))):
+        with pytest.raises(FMICallException) as failure:
+            call(*arguments)
+        assert failure.value.status == ERROR
+        assert f"value reference {vr}:" in instance.errors()[-1]
+    assert s.getBoolean([]) == [] and s.getString([]) == []  # nvr = 0 is fine
+    s.setBoolean([], [])
+    s.setString([], [])
+    instance.step(0.0, 1e-3)  # the instance goes on
+
+
+def test_a_status_that_is_not_available_is_discard_and_keeps_the_state_in_a_c_host(surface_host, track_fmu):
+    calls = run(surface_host, track_fmu, "status")
+    for function in ("GetStatus", "GetRealStatus", "GetIntegerStatus", "GetBooleanStatus", "GetStringStatus"):
+        for kind in ("DoStepStatus", "PendingStatus", "LastSuccessfulTime", "Terminated", "99"):
+            label = f"{function} {kind}"
+            if label == "GetRealStatus LastSuccessfulTime":
+                assert calls[label][0] == OK
+            else:
+                refused(calls, label, "fmi2" + function, DISCARD)
+    assert calls["last successful time"][0] == "0.001"
+    assert calls["final step"][0] == OK and calls["terminate"][0] == OK  # not in the error state
+
+
+def test_a_status_that_is_not_available_is_discard_in_fmpy(track_fmu, instantiate):
+    instance = instantiate(track_fmu, "status")
+    instance.initialize()
+    s = instance.slave
+    s.doStep(0.0, 1e-3)
+    for function, kind, value in (("fmi2GetStatus", fmi2DoStepStatus, ctypes.c_int()),
+                                  ("fmi2GetIntegerStatus", fmi2DoStepStatus, ctypes.c_int()),
+                                  ("fmi2GetBooleanStatus", fmi2Terminated, ctypes.c_int()),
+                                  ("fmi2GetStringStatus", fmi2PendingStatus, ctypes.c_char_p()),
+                                  ("fmi2GetRealStatus", fmi2Terminated, ctypes.c_double())):
+        with pytest.raises(FMICallException) as failure:
+            getattr(s, function)(s.component, kind, ctypes.byref(value))
+        assert failure.value.status == DISCARD, function
+        assert function in instance.messages[-1][2] and "not available" in instance.messages[-1][2]
+    time = ctypes.c_double()
+    s.fmi2GetRealStatus(s.component, fmi2LastSuccessfulTime, ctypes.byref(time))
+    assert time.value == 1e-3
+    instance.step(1e-3, 1e-3)  # the instance goes on
+    assert not instance.errors()

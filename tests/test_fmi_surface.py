@@ -220,3 +220,40 @@ def test_a_status_that_is_not_available_is_discard_in_fmpy(track_fmu, instantiat
     assert time.value == 1e-3
     instance.step(1e-3, 1e-3)  # the instance goes on
     assert not instance.errors()
+
+
+def test_a_serialized_state_with_any_bit_flipped_is_refused_in_a_c_host(surface_host, track_fmu):
+    calls = run(surface_host, track_fmu, "state")
+    size = calls["serialized size"][0]
+    assert calls["flipped"][0] == f"{8 * size} of {8 * size} refused, 0 accepted, 0 fatal"
+    assert calls["worst"][0] == ERROR
+    assert calls["deserialize good"][0] == OK and calls["set good"][0] == OK
+    assert calls["final step"][0] == OK and calls["terminate"][0] == OK
+
+
+def test_a_serialized_state_with_a_bit_flipped_is_refused_in_fmpy(track_fmu, instantiate):
+    instance = instantiate(track_fmu, "state", v_x=2.0, tau_drive=900.0)
+    instance.initialize()
+    for k in range(5):
+        instance.step(k * 1e-3, 1e-3)
+    s = instance.slave
+    state = s.getFMUstate()
+    data = s.serializeFMUstate(state)
+    size = ctypes.c_size_t()
+    s.fmi2SerializedFMUstateSize(s.component, state, ctypes.byref(size))
+    assert size.value == len(data)
+    for bit in (0, 8 * 4 + 3, 8 * 9, 8 * 12 + 1, 8 * (len(data) // 2) + 5, 8 * len(data) - 1):
+        flipped = bytearray(data)
+        flipped[bit // 8] ^= 1 << (bit % 8)
+        with pytest.raises(FMICallException) as failure:
+            s.deSerializeFMUstate(bytes(flipped))
+        assert failure.value.status == ERROR, bit
+        assert "fmi2DeSerializeFMUstate" in instance.errors()[-1], bit
+    with pytest.raises(FMICallException):
+        s.deSerializeFMUstate(data[:-1])  # cut short
+    assert "checksum" in instance.errors()[-1]
+    restored = s.deSerializeFMUstate(data)
+    s.setFMUstate(restored)
+    instance.step(5e-3, 1e-3)
+    s.freeFMUstate(restored)
+    s.freeFMUstate(state)

@@ -7,12 +7,16 @@ middle of a run with other parameters.  A state that is not one of the FMU's
 (corrupt or truncated bytes, another FMU's state, a state edited to hold NaN
 or a parameter out of range) is refused with fmi2Error and a message, never
 fmi2Fatal, and after restoring a good state the instance runs on unchanged.
+The edited states here carry a right checksum again (:func:`sealed`), so that
+they reach the slave's own checks; that the shim refuses a state whose
+checksum does not match is tests/test_fmi_surface.py's.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import zlib
 
 import pytest
 
@@ -21,7 +25,12 @@ from fmu_kit.host import FMICallException
 ERROR = 3
 IDENTIFIERS = ("TrackModule", "Chassis", "CletracTransmission")
 H = 0.01
-HEADER = 8  # the shim's header before pythonfmu's bytes: magic "FKS1" and the FMI state
+HEADER = 12  # the shim's header before pythonfmu's bytes: magic "FKS2", CRC-32 of what follows, the FMI state
+
+
+def sealed(data: bytes) -> bytes:
+    """``data`` with the shim's checksum made right again, so that an edited state reaches the slave."""
+    return data[:4] + zlib.crc32(data[8:]).to_bytes(4, "little") + data[8:]
 
 
 def drive(identifier, t):
@@ -112,22 +121,22 @@ def test_a_state_taken_in_initialisation_mode_restores_it(make, identifier):
 def edited(serialized: bytes, change) -> bytes:
     state = json.loads(serialized[HEADER:].decode())
     change(state)
-    return serialized[:HEADER] + json.dumps(state).encode()
+    return sealed(serialized[:HEADER] + json.dumps(state).encode())
 
 
 def hostile_states(identifier, serialized, other_fmu_state):
     vr_of = {"TrackModule": 1, "Chassis": 0, "CletracTransmission": 0}  # n, m, U_p
     bad_parameter = {"TrackModule": 1000, "Chassis": -1.0, "CletracTransmission": 2.0}
     return {
-        "corrupt bytes": serialized[:HEADER] + b"\x00garbage" + serialized[HEADER + 8:],
-        "truncated": serialized[:len(serialized) // 2],
+        "corrupt bytes": sealed(serialized[:HEADER] + b"\x00garbage" + serialized[HEADER + 8:]),
+        "truncated": sealed(serialized[:len(serialized) // 2]),
         "another FMU's state": other_fmu_state,
         "NaN in a value": edited(serialized, lambda s: s["values"].__setitem__(-1, math.nan)),
         "NaN in an internal state": edited(serialized, lambda s: s["states"].__setitem__(
             next(iter(s["states"])), math.nan)),
         "parameter out of range": edited(serialized, lambda s: s["values"].__setitem__(
             vr_of[identifier], bad_parameter[identifier])),
-        "not a state at all": serialized[:HEADER] + b"[1, 2, 3]",
+        "not a state at all": sealed(serialized[:HEADER] + b"[1, 2, 3]"),
     }
 
 
@@ -159,7 +168,8 @@ def test_a_state_with_a_foreign_header_is_refused_by_the_shim(make):
     instance = make("TrackModule", "target")
     instance.initialize()
     good = instance.slave.getFMUstate()
-    for data in (b"", b"FKS", b"XXXX\x04\x00\x00\x00{}", b"FKS1\x07\x00\x00\x00{}"):
+    for data in (b"", b"FKS", b"XXXX\x04\x00\x00\x00{}", b"FKS1\x04\x00\x00\x00{}",
+                 sealed(b"FKS2\x00\x00\x00\x00\x07\x00\x00\x00{}")):
         instance.slave.setFMUstate(good)
         with pytest.raises(FMICallException) as failure:
             instance.slave.deSerializeFMUstate(data)

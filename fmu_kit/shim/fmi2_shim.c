@@ -39,8 +39,8 @@
  *     straight to its Python methods, without pythonfmu's per-call layer.
  *
  *  6. Argument checks (see "Arguments" below): no argument a host passes
- *     aborts or crashes the process, and fmi2Instantiate refuses another
- *     FMU's GUID or resources.
+ *     aborts or crashes the process, fmi2Instantiate refuses another FMU's
+ *     GUID or resources, and serialised FMU states carry a checksum.
  *
  * Who owns the interpreter
  * ------------------------
@@ -159,6 +159,11 @@
  * anything but fmi2GetRealStatus(fmi2LastSuccessfulTime), is fmi2Discard
  * with a message (FMI 2.0: a status that is not available), again without
  * a change of state (pythonfmu 0.7.0 says fmi2Error, "not supported").
+ *
+ * A serialised FMU state is "FKS2", the CRC-32 of every byte after it, the
+ * state machine's state, then pythonfmu's bytes; fmi2DeSerializeFMUstate
+ * refuses one whose checksum does not match (a bit flipped anywhere, a cut)
+ * with fmi2Error before anything reaches Python.
  *
  * Build: cc -O2 -Wall -Wextra -fPIC -shared fmi2_shim.c -o <id>.so
  *        -L<dir> -l:libfmukit-python.so.1 -Wl,-rpath,'$ORIGIN' -ldl
@@ -308,9 +313,12 @@ typedef struct {
     ShimState state;
 } ShimFMUstate;
 
-/* Serialized states start with this header (magic + shim state). */
-#define SERIAL_MAGIC "FKS1"
-#define SERIAL_HEADER_SIZE 8
+/* Serialized states start with this header: the magic, the CRC-32 of every
+   byte after it, the shim state (both little-endian 32-bit words); see
+   fmi2SerializeFMUstate. */
+#define SERIAL_MAGIC "FKS2"
+#define SERIAL_HEADER_SIZE 12
+#define SERIAL_CHECKED_FROM 8 /* the checksum covers bytes 8 .. size - 1 */
 
 static const char *state_name(ShimState st)
 {
@@ -1402,12 +1410,53 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, si
     return status;
 }
 
-/* Serialized form: "FKS1", the shim state as 4 bytes, then pythonfmu's bytes. */
+/* CRC-32 (IEEE 802.3, reflected polynomial 0xEDB88320, as zlib's crc32) of
+   `size` bytes, continuing from `crc` (0 to start). */
+static uint32_t crc_table[256];
+static pthread_once_t crc_table_once = PTHREAD_ONCE_INIT;
+
+static void make_crc_table(void)
+{
+    uint32_t n, k, c;
+    for (n = 0; n < 256; n++) {
+        for (c = n, k = 0; k < 8; k++)
+            c = c & 1 ? 0xEDB88320u ^ (c >> 1) : c >> 1;
+        crc_table[n] = c;
+    }
+}
+
+static uint32_t crc32_of(const unsigned char *data, size_t size)
+{
+    uint32_t crc = 0xFFFFFFFFu;
+    size_t i;
+    pthread_once(&crc_table_once, make_crc_table);
+    for (i = 0; i < size; i++)
+        crc = crc_table[(crc ^ data[i]) & 0xFF] ^ (crc >> 8);
+    return crc ^ 0xFFFFFFFFu;
+}
+
+static void put_le32(fmi2Byte *at, uint32_t value)
+{
+    int i;
+    for (i = 0; i < 4; i++)
+        at[i] = (fmi2Byte)((value >> (8 * i)) & 0xFF);
+}
+
+static uint32_t get_le32(const fmi2Byte *at)
+{
+    const unsigned char *u = (const unsigned char *)at;
+    return (uint32_t)u[0] | (uint32_t)u[1] << 8 | (uint32_t)u[2] << 16 | (uint32_t)u[3] << 24;
+}
+
+/* Serialized form: "FKS2", the CRC-32 of all that follows it, the shim state,
+   then pythonfmu's bytes (all `size` bytes of the host's buffer are covered,
+   so fmi2DeSerializeFMUstate must get the same size, which FMI 2.0 asks for
+   anyway).  A state changed or cut anywhere is refused there. */
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate,
                                  fmi2Byte serializedState[], size_t size)
 {
     ShimFMUstate *w = (ShimFMUstate *)FMUstate;
-    uint32_t st;
+    fmi2Status status;
     GUARD("fmi2SerializeFMUstate", MASK_SETTABLE);
     REQUIRE("fmi2SerializeFMUstate", FMUstate);
     REQUIRE("fmi2SerializeFMUstate", serializedState);
@@ -1417,27 +1466,41 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate,
                  size);
         return fmi2Error;
     }
-    st = (uint32_t)w->state;
     memcpy(serializedState, SERIAL_MAGIC, 4);
-    memcpy(serializedState + 4, &st, 4);
-    return FORWARD(SerializeFMUstate(s->inner, w->inner, serializedState + SERIAL_HEADER_SIZE,
-                                     size - SERIAL_HEADER_SIZE), KEEP_STATE, KEEP_STATE);
+    put_le32(serializedState + 8, (uint32_t)w->state);
+    status = FORWARD(SerializeFMUstate(s->inner, w->inner, serializedState + SERIAL_HEADER_SIZE,
+                                       size - SERIAL_HEADER_SIZE), KEEP_STATE, KEEP_STATE);
+    if (status <= fmi2Warning)
+        put_le32(serializedState + 4,
+                 crc32_of((const unsigned char *)serializedState + SERIAL_CHECKED_FROM,
+                          size - SERIAL_CHECKED_FROM));
+    return status;
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[],
                                    size_t size, fmi2FMUstate *FMUstate)
 {
     ShimFMUstate *w;
-    uint32_t st;
+    uint32_t st, stored, computed;
     fmi2Status status;
     GUARD("fmi2DeSerializeFMUstate", MASK_SETTABLE);
     REQUIRE("fmi2DeSerializeFMUstate", serializedState);
     REQUIRE("fmi2DeSerializeFMUstate", FMUstate);
     if (size < SERIAL_HEADER_SIZE || memcmp(serializedState, SERIAL_MAGIC, 4) != 0) {
-        shim_log(s, fmi2Error, "fmi2DeSerializeFMUstate: not a state serialized by this FMU");
+        shim_log(s, fmi2Error, "fmi2DeSerializeFMUstate: not a state serialized by this FMU "
+                 "(no \"%s\" header)", SERIAL_MAGIC);
         return fmi2Error;
     }
-    memcpy(&st, serializedState + 4, 4);
+    stored = get_le32(serializedState + 4);
+    computed = crc32_of((const unsigned char *)serializedState + SERIAL_CHECKED_FROM,
+                        size - SERIAL_CHECKED_FROM);
+    if (stored != computed) {
+        shim_log(s, fmi2Error, "fmi2DeSerializeFMUstate: checksum mismatch (CRC-32 0x%08x "
+                 "stored, 0x%08x of the %zu bytes given): the state is corrupt or truncated; "
+                 "refused", (unsigned)stored, (unsigned)computed, size);
+        return fmi2Error;
+    }
+    st = get_le32(serializedState + 8);
     if ((st & MASK_SETTABLE) == 0 || (st & (st - 1)) != 0) {
         shim_log(s, fmi2Error, "fmi2DeSerializeFMUstate: corrupt state header");
         return fmi2Error;

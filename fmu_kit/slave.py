@@ -37,7 +37,10 @@ What the base class guarantees to an FMI host:
   fmi2DoStep, whose message names that step);
 - the FMU state (get/set and serialise) holds every value and internal state;
   a state that is not one of this FMU's (corrupt bytes, another FMU's state,
-  values out of range) is refused with fmi2Error instead of fmi2Fatal.
+  a value that is not a finite number of the variable's type, an internal
+  state that is not a finite number of its field's type, parameters out of
+  range) is refused with fmi2Error naming the variable or field and the
+  value, instead of fmi2Fatal.
 """
 
 from __future__ import annotations
@@ -47,6 +50,7 @@ import json
 import math
 import sys
 import threading
+import typing
 import weakref
 from typing import Any, Dict, List, NamedTuple
 
@@ -56,6 +60,45 @@ from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variabil
 from .variables import INPUT, INTEGER, OUTPUT, PARAMETER, Variable
 
 _isfinite = math.isfinite
+
+FMI2_INTEGER_RANGE = (-2**31, 2**31 - 1)
+"""The values of an fmi2Integer (a C int of 32 bits)."""
+
+
+def _finite(value) -> bool:
+    """Whether ``value`` is a finite number (an int too large for a float is not)."""
+    try:
+        return _isfinite(value)
+    except OverflowError:
+        return False
+
+
+def number_problem(value, integer: bool) -> str | None:
+    """Why ``value`` is no finite number of its kind (None if it is one): the one check of every value.
+
+    ``integer``: a whole number within :data:`FMI2_INTEGER_RANGE` (an fmi2Integer,
+    or an int field of the internal states); otherwise a number that is finite
+    as a float.
+    """
+    if not integer:
+        return None if _finite(value) else "is not a finite number"
+    if type(value) is not int and not (_isfinite(value) and value == int(value)):
+        return "is not a whole number"
+    low, high = FMI2_INTEGER_RANGE
+    if not low <= value <= high:
+        return f"is outside the fmi2Integer range [{low}, {high}]"
+    return None
+
+
+def stored_number_problem(value, integer: bool) -> str | None:
+    """:func:`number_problem` of a value read from an FMU state, whose type must be exact too.
+
+    (JSON gives int for a whole number, float for a real, bool for true and
+    false: an Integer needs an int, a Real an int or a float.)
+    """
+    if not (type(value) is int or (not integer and type(value) is float)):
+        return f"is not {'an integer' if integer else 'a number'}"
+    return number_problem(value, integer)
 
 
 def _first_non_finite(values) -> int | None:
@@ -110,6 +153,7 @@ class FmuSlave(Fmi2Slave):
         first = self._output_refs[0] if self._output_refs else 0
         contiguous = self._output_refs == list(range(first, first + len(self._output_refs)))
         self._output_slice = slice(first, first + len(self._output_refs)) if contiguous else None
+        self._state_integer = {name: kind is int for name, kind in typing.get_type_hints(self.STATE).items()}
         self._consecutive: Dict[tuple, List[int]] = {}  # (first, end) -> the run of references, made once
         defaults = self.STATE._field_defaults
         self.state = self.STATE._make(defaults.get(name, 0.0) for name in self.STATE._fields)  # 0 where none
@@ -321,17 +365,13 @@ class FmuSlave(Fmi2Slave):
                 self.error(f"{self.instance_name}: {variables[vr].name} is an output and cannot be set "
                            f"(refused the value {value!r})")
                 continue
-            if variables[vr].type == INTEGER:
-                if not (_isfinite(value) and value == int(value)):
-                    self.error(f"{self.instance_name}: {variables[vr].causality} {variables[vr].name} = "
-                               f"{value!r} is not a whole number; keeping {store[vr]!r}")
-                    continue
-                value = int(value)
-            elif not _isfinite(value):
+            integer = variables[vr].type == INTEGER
+            problem = number_problem(value, integer)
+            if problem is not None:
                 self.error(f"{self.instance_name}: {variables[vr].causality} {variables[vr].name} = "
-                           f"{value!r} is not a finite number; keeping {store[vr]!r}")
+                           f"{value!r} {problem}; keeping {store[vr]!r}")
                 continue
-            store[vr] = value
+            store[vr] = int(value) if integer else value
             if self._feeds_outputs[vr]:
                 self._outputs_stale = True  # an input without direct feedthrough changes no output
 
@@ -408,14 +448,15 @@ class FmuSlave(Fmi2Slave):
         if not isinstance(values, list) or len(values) != len(self.VARIABLES):
             return "its values do not match the variables"
         for v, value in zip(self.VARIABLES, values):
-            number = type(value) is int or (v.type != INTEGER and type(value) is float and _isfinite(value))
-            if not number:
-                return f"{v.name} = {value!r} is not a finite {v.type}"
+            problem = stored_number_problem(value, v.type == INTEGER)
+            if problem is not None:
+                return f"{v.causality} {v.name} = {value!r} {problem}"
         if not isinstance(states, dict) or set(states) != set(self.STATE._fields):
             return "its internal states do not match this FMU's"
         for name, value in states.items():
-            if type(value) not in (int, float) or not _isfinite(value):
-                return f"internal state {name} = {value!r} is not a finite number"
+            problem = stored_number_problem(value, self._state_integer[name])
+            if problem is not None:
+                return f"internal state {name} = {value!r} {problem}"
         if type(state["initialized"]) is not bool:
             return f"initialized = {state['initialized']!r} is not a boolean"
         return None
@@ -439,7 +480,8 @@ class FmuSlave(Fmi2Slave):
             self.error(f"{self.instance_name}: fmi2SetFMUstate refused: {problem}; the instance is unchanged")
             return
         old = (self.values, self.initialized, self.state)
-        values = list(state["values"])
+        # a whole number of a Real variable or field as the float the physics computes with
+        values = [value if self._integer[vr] else float(value) for vr, value in enumerate(state["values"])]
         if any(values[vr] != self.values[vr] for vr, is_parameter in enumerate(self._parameter)
                if is_parameter):
             self.model = None  # a state from an instance with other parameters
@@ -453,7 +495,8 @@ class FmuSlave(Fmi2Slave):
             self.state = old[2]
             self.error(f"{self.instance_name}: fmi2SetFMUstate refused: {problems[0]}; the instance is unchanged")
             return
-        self.state = self.STATE(**state["states"])
+        self.state = self.STATE(**{name: value if self._state_integer[name] else float(value)
+                                   for name, value in state["states"].items()})
         self._last_step = None
         self._outputs_stale = True
 

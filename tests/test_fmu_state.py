@@ -178,3 +178,54 @@ def test_a_state_with_a_foreign_header_is_refused_by_the_shim(make):
     instance.slave.setFMUstate(good)
     instance.step(0.0, H)
     instance.slave.freeFMUstate(good)
+
+
+def unholdable_numbers(identifier, state):
+    """Edits of a state that put a number the model cannot hold where a value or an internal state is.
+
+    Each is (label, field named in the refusal, the value, the edit).
+    """
+    names = [v.name for v in state["variables"]]
+    real = next(v.name for v in state["variables"] if v.type == "Real" and v.causality == "input")
+    integers = [v.name for v in state["variables"] if v.type == "Integer"]
+    first_state = next(iter(state["states"]))
+    cases = [("a Real value too large for a float", real, 10**400),
+             ("a boolean as a Real value", real, True),
+             ("an internal state too large for a float", first_state, 10**400),
+             ("a string as an internal state", first_state, "1.0")]
+    cases += [("an Integer value outside the fmi2Integer range", name, 2**31) for name in integers[:1]]
+    cases += [("a real number as an Integer value", name, 2.5) for name in integers[:1]]
+    if identifier == "TrackModule":
+        cases.append(("an int field of the internal states outside the fmi2Integer range", "stepped", -2**31 - 1))
+    for label, field, value in cases:
+        def edit(s, field=field, value=value):
+            if field in s["states"]:
+                s["states"][field] = value
+            else:
+                s["values"][names.index(field)] = value
+        yield label, field, value, edit
+
+
+@pytest.mark.parametrize("identifier", IDENTIFIERS)
+def test_a_state_holding_a_number_the_model_cannot_hold_is_refused_naming_the_field_and_the_value(
+        make, fmu_files, identifier):
+    instance = make(identifier, "target")
+    instance.initialize()
+    advance(instance, identifier, 0, 50)
+    good = instance.slave.getFMUstate()
+    serialized = instance.slave.serializeFMUstate(good)
+    expected = advance(instance, identifier, 50, 60)
+    layout = {"variables": fmu_files[identifier].model_description.modelVariables,
+              "states": json.loads(serialized[HEADER:].decode())["states"]}
+    for label, field, value, edit in unholdable_numbers(identifier, layout):
+        instance.slave.setFMUstate(good)
+        first = len(instance.messages)
+        with pytest.raises(FMICallException) as failure:
+            instance.slave.setFMUstate(instance.slave.deSerializeFMUstate(edited(serialized, edit)))
+        assert failure.value.status == ERROR, label  # not fmi2Fatal, not accepted to fail later
+        texts = [text for status, _, text in instance.messages[first:] if status >= ERROR]
+        assert any("fmi2SetFMUstate refused" in text and f"{field} = {value!r}" in text for text in texts), (
+            label, texts)
+        instance.slave.setFMUstate(good)  # the instance goes on from a good state, unchanged
+        assert advance(instance, identifier, 50, 60) == expected, label
+    instance.slave.freeFMUstate(good)

@@ -14,13 +14,15 @@ the FMU's shim has to find and start a CPython by itself
   ``python3.X`` and gives bit-identical outputs; with no CPython at all one
   message lists what was tried; ``FMU_KIT_PYTHON`` picks the interpreter;
 - a resource folder with spaces and non-ASCII characters works in the C locale;
-- and, in fmpy, two FMUs instantiated from two threads at once.
+- in fmpy, two FMUs instantiated from two threads at once;
+- a host that started Python itself runs the FMU in its own interpreter.
 """
 
 from __future__ import annotations
 
 import shutil
 import sys
+import sysconfig
 import subprocess
 from pathlib import Path
 
@@ -243,3 +245,19 @@ def test_two_fmus_instantiated_from_two_threads_in_fmpy(built_fmus):
         assert result.returncode == 0, result.stderr
         outputs.add(result.stdout)
     assert len(outputs) == 1 and "TrackModule" in outputs.pop()
+
+
+def test_host_that_started_python_itself_runs_the_fmu_in_its_interpreter(extracted, tmp_path):
+    """A C host embedding Python (started on its main thread) runs TrackModule from another thread in it."""
+    exe = tmp_path / "python_host"
+    libdir = sysconfig.get_config_var("LIBDIR")
+    subprocess.run(["cc", "-O2", "-Wall", "-Wextra", "-Werror", f"-I{shim.SHIM_DIR}",
+                    f"-I{sysconfig.get_paths()['include']}", str(HOSTS / "python_host.c"), "-o", str(exe),
+                    f"-L{libdir}", f"-Wl,-rpath,{libdir}", f"-lpython{sysconfig.get_python_version()}", "-ldl",
+                    "-lpthread"], check=True)
+    folder, guid = extracted["TrackModule"]
+    vr = _variables(folder)["F_L"].valueReference
+    result = subprocess.run(["env", "-i", str(exe), str(folder), "TrackModule", guid, str(vr), sys.base_prefix],
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert result.stdout.splitlines()[1:] == ["same interpreter", "host done"]

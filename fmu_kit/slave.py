@@ -27,7 +27,10 @@ What the base class guarantees to an FMI host:
   not a whole number for an Integer one); a get returns 0 for it.  Through
   the project's FMI shim (:mod:`fmu_kit.shim`) an error logged during a call
   makes that call return fmi2Error;
-- parameters out of range make fmi2ExitInitializationMode fail the same way;
+- parameters outside their declared range, or out of the range the physics
+  accepts, make fmi2ExitInitializationMode fail the same way; so do outputs
+  that are not finite for the parameters and the start state (a trial
+  evaluation at the end of initialisation);
 - no Python exception ever escapes (pythonfmu would turn it into fmi2Fatal
   and destroy the instance): a failing step is logged as an error, the state
   is rolled back and doStep returns False;
@@ -37,10 +40,10 @@ What the base class guarantees to an FMI host:
   fmi2DoStep, whose message names that step);
 - the FMU state (get/set and serialise) holds every value and internal state;
   a state that is not one of this FMU's (corrupt bytes, another FMU's state,
-  a value that is not a finite number of the variable's type, an internal
-  state that is not a finite number of its field's type, parameters out of
-  range) is refused with fmi2Error naming the variable or field and the
-  value, instead of fmi2Fatal.
+  a value that is not a finite number of the variable's type or, for an
+  input, outside its declared range, an internal state that is not a finite
+  number of its field's type, parameters out of range) is refused with
+  fmi2Error naming the variable or field and the value, instead of fmi2Fatal.
 """
 
 from __future__ import annotations
@@ -63,6 +66,10 @@ _isfinite = math.isfinite
 
 FMI2_INTEGER_RANGE = (-2**31, 2**31 - 1)
 """The values of an fmi2Integer (a C int of 32 bits)."""
+
+_LARGEST = sys.float_info.max
+_NEVER = (math.inf, -math.inf)
+"""The fast-path bounds of a variable that only the full checks of set_values may set (none passes)."""
 
 
 def _finite(value) -> bool:
@@ -99,6 +106,19 @@ def stored_number_problem(value, integer: bool) -> str | None:
     if not (type(value) is int or (not integer and type(value) is float)):
         return f"is not {'an integer' if integer else 'a number'}"
     return number_problem(value, integer)
+
+
+def range_rule(variable: Variable, value) -> str | None:
+    """The declared range of ``variable`` as a rule, if ``value`` is outside it (None if within)."""
+    low, high = variable.minimum, variable.maximum
+    if (low is None or low <= value) and (high is None or value <= high):
+        return None
+    unit = f" {variable.unit}" if variable.unit and variable.unit != "1" else ""
+    if low is None:
+        return f"need {variable.name} <= {high:g}{unit}"
+    if high is None:
+        return f"need {variable.name} >= {low:g}{unit}"
+    return f"need {low:g} <= {variable.name} <= {high:g}{unit}"
 
 
 def _first_non_finite(values) -> int | None:
@@ -147,13 +167,20 @@ class FmuSlave(Fmi2Slave):
         self._integer = [v.type == INTEGER for v in variables]
         feeding = {name for v in variables for name in v.depends_on}
         self._feeds_outputs = [v.name in feeding or v.causality == PARAMETER for v in variables]
-        self._real_inputs = {i for i, v in enumerate(variables) if v.causality == INPUT and v.type != INTEGER}
-        self._feeding_inputs = {i for i in self._real_inputs if self._feeds_outputs[i]}
+        real_inputs = [v.causality == INPUT and v.type != INTEGER for v in variables]
+        self._feeding_inputs = {i for i, real in enumerate(real_inputs) if real and self._feeds_outputs[i]}
+        self._low: List[float] = []  # set_values' fast path: a real input's declared range (the finite
+        self._high: List[float] = []  # doubles where none is declared, so NaN and +-inf fail); no value
+        for v, real in zip(variables, real_inputs):  # passes for the other variables
+            low, high = (-_LARGEST if v.minimum is None else v.minimum,
+                         _LARGEST if v.maximum is None else v.maximum) if real else _NEVER
+            self._low.append(low)
+            self._high.append(high)
+        self._state_integer = {name: kind is int for name, kind in typing.get_type_hints(self.STATE).items()}
         self._output_refs = [i for i, v in enumerate(variables) if v.causality == OUTPUT]
         first = self._output_refs[0] if self._output_refs else 0
         contiguous = self._output_refs == list(range(first, first + len(self._output_refs)))
         self._output_slice = slice(first, first + len(self._output_refs)) if contiguous else None
-        self._state_integer = {name: kind is int for name, kind in typing.get_type_hints(self.STATE).items()}
         self._consecutive: Dict[tuple, List[int]] = {}  # (first, end) -> the run of references, made once
         defaults = self.STATE._field_defaults
         self.state = self.STATE._make(defaults.get(name, 0.0) for name in self.STATE._fields)  # 0 where none
@@ -242,12 +269,21 @@ class FmuSlave(Fmi2Slave):
         try:
             self.start_states()
         except Exception as exc:  # never let pythonfmu turn this into fmi2Fatal
-            parameters = ", ".join(f"{v.name} = {self.values[i]!r}" for i, v in enumerate(self.VARIABLES)
-                                   if v.causality == PARAMETER)
-            self.error(f"{self.instance_name}: initialisation failed: {exc!r} for the parameters {parameters}")
+            self.error(f"{self.instance_name}: initialisation failed: {exc!r} for the parameters "
+                       f"{self._parameters()}")
             return
         self.initialized = True
         self._outputs_stale = True
+        if not self._refresh_outputs():  # the trial evaluation: the outputs of the start, logged if they fail
+            self.initialized = False
+            self._outputs_stale = True
+            self.error(f"{self.instance_name}: initialisation failed: the outputs at the start are not finite "
+                       f"for the parameters {self._parameters()}")
+
+    def _parameters(self) -> str:
+        """The parameters, named with their values, for an error message."""
+        return ", ".join(f"{v.name} = {self.values[i]!r}" for i, v in enumerate(self.VARIABLES)
+                         if v.causality == PARAMETER)
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         if not self.initialized:
@@ -340,38 +376,53 @@ class FmuSlave(Fmi2Slave):
         self.set_values([vr for vr, _ in accepted], [value for _, value in accepted])
 
     def set_values(self, vrs, values) -> None:
-        """Store input and parameter values; refuse what FMI or the physics forbids."""
-        store = self.values
-        if self._real_inputs.issuperset(vrs) and _first_non_finite(values) is None:  # the usual case, at once
+        """Store input and parameter values; refuse what FMI or the physics forbids.
+
+        The usual case, real inputs within their declared ranges, stores them
+        in one loop that compares each value with its range (which refuses
+        NaN and +-inf too); at the first value that fails, the checks below
+        take the whole call again one value at a time (the values already
+        stored are stored again, unchanged).
+        """
+        store, low, high = self.values, self._low, self._high
+        try:
             for vr, value in zip(vrs, values):
+                if not low[vr] <= value <= high[vr]:
+                    break
                 store[vr] = value
-            if not self._outputs_stale and not self._feeding_inputs.isdisjoint(vrs):
-                self._outputs_stale = True  # an input without direct feedthrough changes no output
-            return
+            else:
+                if not self._outputs_stale and not self._feeding_inputs.isdisjoint(vrs):
+                    self._outputs_stale = True  # an input without direct feedthrough changes no output
+                return
+        except IndexError:  # a value reference that names no variable: reported below
+            pass
         variables = self.VARIABLES
         for vr, value in zip(vrs, values):
             if not 0 <= vr < len(store):
                 self._unknown_reference([vr], f"the value {value!r} is ignored")
                 continue
+            v = variables[vr]
             if self._input[vr]:
                 pass
             elif self._parameter[vr]:
                 if self.initialized:
-                    self.error(f"{self.instance_name}: parameter {variables[vr].name} is fixed after "
+                    self.error(f"{self.instance_name}: parameter {v.name} is fixed after "
                                f"initialisation; refused the value {value!r}")
                     continue
                 self.model = None
             else:
-                self.error(f"{self.instance_name}: {variables[vr].name} is an output and cannot be set "
+                self.error(f"{self.instance_name}: {v.name} is an output and cannot be set "
                            f"(refused the value {value!r})")
                 continue
-            integer = variables[vr].type == INTEGER
-            problem = number_problem(value, integer)
+            problem = number_problem(value, v.type == INTEGER)
+            if problem is None and self._input[vr]:
+                rule = range_rule(v, value)
+                problem = None if rule is None else f"is refused: {rule}"
             if problem is not None:
-                self.error(f"{self.instance_name}: {variables[vr].causality} {variables[vr].name} = "
-                           f"{value!r} {problem}; keeping {store[vr]!r}")
+                self.error(f"{self.instance_name}: {v.causality} {v.name} = {value!r} {problem}; "
+                           f"keeping {store[vr]!r}")
                 continue
-            store[vr] = int(value) if integer else value
+            store[vr] = int(value) if v.type == INTEGER else value
             if self._feeds_outputs[vr]:
                 self._outputs_stale = True  # an input without direct feedthrough changes no output
 
@@ -379,6 +430,11 @@ class FmuSlave(Fmi2Slave):
     def _ensure_model(self) -> List[str]:
         if self.model is not None:
             return []
+        problems = [f"parameter {v.name} = {value!r} is out of range: {rule}"
+                    for v, value, is_parameter in zip(self.VARIABLES, self.values, self._parameter)
+                    if is_parameter and (rule := range_rule(v, value)) is not None]
+        if problems:
+            return problems
         try:
             return self.build_model()
         except Exception as exc:  # never let pythonfmu turn this into fmi2Fatal
@@ -447,8 +503,11 @@ class FmuSlave(Fmi2Slave):
         values, states = state["values"], state["states"]
         if not isinstance(values, list) or len(values) != len(self.VARIABLES):
             return "its values do not match the variables"
-        for v, value in zip(self.VARIABLES, values):
+        for v, value, is_input in zip(self.VARIABLES, values, self._input):
             problem = stored_number_problem(value, v.type == INTEGER)
+            if problem is None and is_input:
+                rule = range_rule(v, value)
+                problem = None if rule is None else f"is out of range: {rule}"
             if problem is not None:
                 return f"{v.causality} {v.name} = {value!r} {problem}"
         if not isinstance(states, dict) or set(states) != set(self.STATE._fields):

@@ -4,8 +4,8 @@ Each FMU shell lists its variables once as :class:`Variable` objects.  The
 runtime (:mod:`fmu_kit.slave`) takes value references, start values and the
 set-rules from that list; the build (:mod:`fmu_kit.model_description`) writes
 the model description from the same list: units, causality, variability,
-initial and the output dependencies.  Value references are the positions in
-the list.
+initial, the declared ranges and the output dependencies.  Value references
+are the positions in the list.
 """
 
 from __future__ import annotations
@@ -51,6 +51,15 @@ class Variable:
     ``depends_on`` names, for an output, the inputs it depends on directly
     (its value at a communication point changes when they are set, before the
     next doStep); it becomes the ``dependencies`` of ModelStructure/Outputs.
+
+    ``minimum`` and ``maximum`` (inclusive; None: unbounded) are the range of
+    an input or a parameter that the model can compute with: wide physical
+    bounds that no real vehicle leaves, orders of magnitude beyond the
+    reference vehicle.  They become the ``min`` and ``max`` of the model
+    description; :class:`fmu_kit.slave.FmuSlave` refuses an input outside
+    them at fmi2SetReal and a parameter outside them at
+    fmi2ExitInitializationMode (the physics may refuse more: ranges that
+    depend on other parameters, open bounds).
     """
 
     name: str
@@ -64,6 +73,12 @@ class Variable:
     maximum: Optional[float] = None
 
     def __post_init__(self):
+        if self.minimum is not None and self.maximum is not None and not self.minimum <= self.maximum:
+            raise ValueError(f"variable {self.name}: minimum {self.minimum!r} > maximum {self.maximum!r}")
+        if self.causality != OUTPUT and not ((self.minimum is None or self.minimum <= self.start)
+                                              and (self.maximum is None or self.start <= self.maximum)):
+            raise ValueError(f"variable {self.name}: start {self.start!r} is outside [{self.minimum!r}, "
+                             f"{self.maximum!r}]")
         if self.type == REAL and self.unit not in UNITS:
             raise ValueError(f"variable {self.name}: unit {self.unit!r} is not in fmu_kit.variables.UNITS")
         if self.type == INTEGER and self.unit is not None:
@@ -82,3 +97,8 @@ class Variable:
     def initial(self) -> Optional[str]:
         """exact for parameters, calculated for outputs; FMI 2.0 allows no initial on inputs."""
         return {PARAMETER: "exact", OUTPUT: "calculated"}.get(self.causality)
+
+
+def within(limit: float) -> dict[str, float]:
+    """The range ``-limit <= value <= limit``, as the keyword arguments ``minimum`` and ``maximum`` of a Variable."""
+    return {"minimum": -limit, "maximum": limit}

@@ -91,3 +91,16 @@ def test_real_fmu_in_c_host_under_env_i_matches_fmpy(identifier, built_fmus, fmu
         moved = moved or any(c_values[vr] != c_rows[0][1][vr] for vr in gets)
     if identifier in EXPERIMENTS:  # (a model without a cross-check experiment may rest)
         assert moved, f"{identifier}: no output changed over {STEPS} steps; the run shows nothing"
+
+
+def test_c_host_under_env_i_gets_fmi2error_naming_an_input_outside_its_range(built_fmus, fmu_host):
+    """fmi2SetReal of v_x = 1e300 (beyond its declared range) returns fmi2Error with the reason in the log."""
+    with FmuFile(built_fmus["TrackModule"]) as fmu:
+        v_x = fmu.variables["v_x"]
+        assert float(v_x.max) < 1e300
+        result = _run_in_c_host(fmu_host, Path(fmu.unzip_dir), "TrackModule", fmu.model_description.guid, 1e-3,
+                                {v_x.valueReference: 1e300}, [])
+    assert result.returncode == 1, result.stdout + result.stderr
+    assert "SetReal(c, set_vr, n_set, set_value) returned 3" in result.stderr  # fmi2Error, not fmi2Fatal
+    assert any(line.startswith("[log 3 c_host") and "input v_x = 1e+300 is refused" in line
+               for line in result.stdout.splitlines()), result.stdout

@@ -127,15 +127,17 @@ def test_singular_step_is_refused_and_the_state_kept(instances):
 @pytest.mark.parametrize("inputs", [{"F_L_left": 1e308, "F_L_right": 1e308},
                                     {"dM_z_domega_z_left": -1e308, "M_z_left": 1e308, "F_T_right": -1e308},
                                     {"dF_T_dv_y_left": 1e300, "dF_T_dv_y_right": 1e300}])
-def test_extreme_finite_inputs_never_give_non_finite_outputs(instances, inputs):
+def test_extreme_finite_inputs_are_refused_and_never_give_non_finite_outputs(instances, inputs):
     chassis = instances(u_start=2.0, r_start=0.1)
     chassis.initialize()
-    chassis.set(**inputs)
-    try:
-        chassis.step(0.0, 0.1)
-    except FMICallException as failure:  # refused with fmi2Error, the state kept
-        assert failure.status == ERROR
-    assert all(math.isfinite(x) for x in chassis.get(*OUTPUTS))
+    before = chassis.get(*OUTPUTS)
+    with pytest.raises(FMICallException) as failure:  # far outside the declared ranges
+        chassis.set(**inputs)
+    assert failure.value.status == ERROR
+    for name, value in inputs.items():  # each refused by name, the old value kept
+        assert any(f"input {name} = {value!r} is refused" in text for text in chassis.errors()), chassis.messages
+        assert chassis.get(name) == [0.0]
+    assert chassis.get(*OUTPUTS) == before and all(math.isfinite(x) for x in before)
 
 
 @pytest.mark.parametrize("quasi_static", [0, 1])

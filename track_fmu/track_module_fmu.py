@@ -21,15 +21,19 @@ response to the drive torque, for the stable coupling of docs/coupling.md.
 +-1e6 m when omega_z = 0.  ``G <= 0`` means the track is off the ground and
 all ground forces are zero.  Per-wheel loads are the outputs ``G_wheel[q]``
 for q = 1..20 (front to rear); wheels beyond ``n`` report 0.
+
+Every parameter and input declares the range the model computes with (the
+constants below; ``min``/``max`` in the model description): an input outside
+it is refused at fmi2SetReal, a parameter at fmi2ExitInitializationMode, each
+with fmi2Error naming it and its value.
 """
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 from fmu_kit.slave import FmuSlave
-from fmu_kit.variables import INPUT, INTEGER, OUTPUT, PARAMETER, Variable
+from fmu_kit.variables import INPUT, INTEGER, OUTPUT, PARAMETER, Variable, within
 from pythonfmu import DefaultExperiment
 
 from .drive import step_derivatives, step_torque_driven
@@ -40,6 +44,21 @@ MAX_WHEELS = 20
 
 _defaults = TrackParameters()
 _HALF_REFERENCE_WEIGHT = 12000.0 * 9.81 / 2.0  # N: one track of the reference vehicle at rest
+
+# Declared ranges (fmu_kit.variables.Variable): bounds a real track never leaves, orders of magnitude
+# beyond the reference vehicle (2.67 m, 0.6 m sprocket, 50 kg m^2, 59 kN, 4 m/s).
+LENGTH = (1e-3, 1e3)
+"""Lengths L and D_drive [m]."""
+SPEED = 1e3
+"""Speeds |v| [m/s] (Mach 3)."""
+YAW_RATE = 1e3
+"""|omega_z| [rad/s]."""
+LOAD = 1e9
+"""|G| [N]: the weight of 100 000 t."""
+MOMENT = 1e10
+"""|M_pitch| [N m]: the largest load with a lever of 10 m."""
+TORQUE = 1e9
+"""|tau_drive| [N m]."""
 
 _LOAD_AND_MOTION = ("v_x", "v_y", "omega_z", "G", "M_pitch", "v_belt_cmd")
 _MOTION = ("v_x", "v_y", "omega_z", "v_belt_cmd")
@@ -53,33 +72,41 @@ STEP_DERIVATIVES = (
 
 VARIABLES = (
     # parameters
-    Variable("L", PARAMETER, "Ground contact length", "m", _defaults.L),
+    Variable("L", PARAMETER, "Ground contact length", "m", _defaults.L, minimum=LENGTH[0], maximum=LENGTH[1]),
     Variable("n", PARAMETER, "Number of road wheels (contact points)", None, _defaults.n, INTEGER,
              minimum=2, maximum=MAX_WHEELS),
-    Variable("mu_L", PARAMETER, "Friction coefficient along the track", "1", _defaults.mu_L, minimum=0.0),
-    Variable("mu_T", PARAMETER, "Friction coefficient across the track", "1", _defaults.mu_T, minimum=0.0),
-    Variable("v_s", PARAMETER, "Friction regularisation speed (report Fig. 4.1)", "m/s", _defaults.v_s),
+    Variable("mu_L", PARAMETER, "Friction coefficient along the track", "1", _defaults.mu_L, minimum=0.0,
+             maximum=100.0),
+    Variable("mu_T", PARAMETER, "Friction coefficient across the track", "1", _defaults.mu_T, minimum=0.0,
+             maximum=100.0),
+    Variable("v_s", PARAMETER, "Friction regularisation speed (report Fig. 4.1)", "m/s", _defaults.v_s,
+             minimum=1e-6, maximum=SPEED),
     Variable("D_drive", PARAMETER, "Virtual drive wheel diameter, link height included", "m",
-             _defaults.D_drive),
+             _defaults.D_drive, minimum=LENGTH[0], maximum=LENGTH[1]),
     Variable("alpha", PARAMETER, "Angle between ground and free track span at the ends (eq. 3.2); "
-             "0 switches the tension unloading off", "rad", _defaults.alpha),
+             "0 switches the tension unloading off", "rad", _defaults.alpha, minimum=0.0, maximum=1.5),
     Variable("J_drive", PARAMETER, "Inertia of sprocket and track belt about the sprocket axis",
-             "kg.m2", _defaults.J_drive),
+             "kg.m2", _defaults.J_drive, minimum=1e-3, maximum=1e6),
     Variable("drive_mode", PARAMETER, "0: torque-driven (tau_drive input), 1: velocity-driven "
              "(v_belt_cmd input)", None, DRIVE_TORQUE, INTEGER, minimum=0, maximum=1),
-    Variable("v_belt_start", PARAMETER, "Belt speed at the start (torque-driven mode)", "m/s", 0.0),
+    Variable("v_belt_start", PARAMETER, "Belt speed at the start (torque-driven mode)", "m/s", 0.0,
+             **within(SPEED)),
     Variable("jacobian_step", PARAMETER, "Step for the step derivatives until the first doStep (then "
-             "each doStep's size is used); see docs/coupling.md", "s", 0.01),
+             "each doStep's size is used); see docs/coupling.md", "s", 0.01, minimum=1e-9, maximum=1e3),
     # inputs
-    Variable("v_x", INPUT, "Velocity of track mid-point C along the track (track frame)", "m/s"),
-    Variable("v_y", INPUT, "Velocity of track mid-point C across the track, left positive", "m/s"),
-    Variable("omega_z", INPUT, "Yaw rate of the track", "rad/s"),
+    Variable("v_x", INPUT, "Velocity of track mid-point C along the track (track frame)", "m/s",
+             **within(SPEED)),
+    Variable("v_y", INPUT, "Velocity of track mid-point C across the track, left positive", "m/s",
+             **within(SPEED)),
+    Variable("omega_z", INPUT, "Yaw rate of the track", "rad/s", **within(YAW_RATE)),
     Variable("G", INPUT, "Total normal load on the track (<= 0: off the ground)", "N",
-             _HALF_REFERENCE_WEIGHT),
+             _HALF_REFERENCE_WEIGHT, **within(LOAD)),
     Variable("M_pitch", INPUT, "Pitch moment of the normal load about C, positive nose down "
-             "(x_G = M_pitch/G forward)", "N.m"),
-    Variable("tau_drive", INPUT, "Drive torque on the sprocket (torque-driven mode)", "N.m"),
-    Variable("v_belt_cmd", INPUT, "Prescribed belt speed (velocity-driven mode)", "m/s"),
+             "(x_G = M_pitch/G forward)", "N.m", **within(MOMENT)),
+    Variable("tau_drive", INPUT, "Drive torque on the sprocket (torque-driven mode)", "N.m",
+             **within(TORQUE)),
+    Variable("v_belt_cmd", INPUT, "Prescribed belt speed (velocity-driven mode)", "m/s",
+             **within(SPEED)),
     # outputs
     Variable("F_L", OUTPUT, "Longitudinal ground force on the track at C, forward positive", "N",
              depends_on=_LOAD_AND_MOTION),
@@ -151,17 +178,7 @@ class TrackModuleSlave(FmuSlave):
             L=value("L"), n=value("n"), mu_L=value("mu_L"), mu_T=value("mu_T"), v_s=value("v_s"),
             alpha=value("alpha"), D_drive=value("D_drive"), J_drive=value("J_drive"),
         )
-        problems = parameters.problems(value("drive_mode"))
-        step = value("jacobian_step")
-        if not (math.isfinite(step) and step > 0.0):
-            problems.append(f"parameter jacobian_step = {step!r} is out of range: need jacobian_step > 0 s")
-        radius = 0.5 * parameters.D_drive
-        if not problems and not (radius > 0.0 and math.isfinite(1.0 / radius)):  # 1/r would overflow
-            problems.append(f"parameter D_drive = {parameters.D_drive!r} is out of range: D_drive/2 is too "
-                            "small to divide by")
-        if parameters.n > MAX_WHEELS:
-            problems.append(f"parameter n = {parameters.n!r} is out of range: the FMU reports at most "
-                            f"{MAX_WHEELS} road wheels")
+        problems = parameters.problems(value("drive_mode"))  # (the declared ranges are checked before)
         if problems:
             return problems
         self.model = Track(parameters)

@@ -14,6 +14,12 @@ output depends directly on an input, so a Gauss-Seidel master reads the
 chassis first.  ``a_x, a_y`` are 0 before the first step.  A step whose
 implicit matrix is singular (track-force derivatives that cancel the body's
 inertia) is refused with fmi2Error and the state kept.
+
+Every parameter and input declares the range the model computes with (the
+last columns of the tables below; ``min``/``max`` in the model description):
+bounds no real vehicle leaves (up to 10 000 t, 1 km/s, forces of 1e9 N), an
+input outside them is refused at fmi2SetReal, a parameter at
+fmi2ExitInitializationMode, each with fmi2Error naming it and its value.
 """
 
 from __future__ import annotations
@@ -22,44 +28,52 @@ import math
 import operator
 
 from fmu_kit.slave import FmuSlave
-from fmu_kit.variables import INPUT, INTEGER, OUTPUT, PARAMETER, Variable
+from fmu_kit.variables import INPUT, INTEGER, OUTPUT, PARAMETER, Variable, within
 from pythonfmu import DefaultExperiment
 
 from .chassis import QUASI_STATIC, SIDES, Chassis, ChassisParameters, ChassisState, TrackForces
 
 _defaults = ChassisParameters()
 
+LENGTH = (1e-3, 1e3)
+"""Lengths h, B [m]."""
+SPEED = 1e3
+"""Speeds |u|, |v| [m/s]."""
+POSITION = 1e8
+"""|X|, |Y| [m]: beyond the Earth's circumference."""
+
 PARAMETERS = (
-    ("m", "Vehicle mass", "kg"),
-    ("I_x", "Roll inertia about the CG", "kg.m2"),
-    ("I_y", "Pitch inertia about the CG", "kg.m2"),
-    ("I_z", "Yaw inertia about the CG", "kg.m2"),
-    ("h", "CG height above the ground", "m"),
-    ("B", "Tread: distance between the track centres", "m"),
-    ("x_t", "Track mid-points C ahead of the CG", "m"),
-    ("k_z", "Vertical suspension stiffness per track", "N/m"),
-    ("c_z", "Vertical suspension damping per track", "N.s/m"),
-    ("k_theta", "Pitch stiffness between track and chassis, per track", "N.m/rad"),
-    ("c_theta", "Pitch damping between track and chassis, per track", "N.m.s/rad"),
-    ("g", "Gravitational acceleration", "m/s2"),
-    ("slope_angle", "Inclination of the ground plane", "rad"),
-    ("slope_direction", "Earth-frame direction of steepest descent, from X towards Y", "rad"),
+    ("m", "Vehicle mass", "kg", (1.0, 1e7)),
+    ("I_x", "Roll inertia about the CG", "kg.m2", (1e-2, 1e10)),
+    ("I_y", "Pitch inertia about the CG", "kg.m2", (1e-2, 1e10)),
+    ("I_z", "Yaw inertia about the CG", "kg.m2", (1e-2, 1e10)),
+    ("h", "CG height above the ground", "m", LENGTH),
+    ("B", "Tread: distance between the track centres", "m", LENGTH),
+    ("x_t", "Track mid-points C ahead of the CG", "m", (-1e3, 1e3)),
+    ("k_z", "Vertical suspension stiffness per track", "N/m", (1.0, 1e12)),
+    ("c_z", "Vertical suspension damping per track", "N.s/m", (0.0, 1e10)),
+    ("k_theta", "Pitch stiffness between track and chassis, per track", "N.m/rad", (1.0, 1e12)),
+    ("c_theta", "Pitch damping between track and chassis, per track", "N.m.s/rad", (0.0, 1e10)),
+    ("g", "Gravitational acceleration", "m/s2", (1e-2, 1e3)),
+    ("slope_angle", "Inclination of the ground plane", "rad", (0.0, 1.5)),
+    ("slope_direction", "Earth-frame direction of steepest descent, from X towards Y", "rad", (-1e3, 1e3)),
 )
-"""The Real parameters of :class:`ChassisParameters`: name, description, unit."""
+"""The Real parameters of :class:`ChassisParameters`: name, description, unit, declared range."""
 
 START_STATE = (
-    ("u_start", "u", "Forward speed at the start (body frame)", "m/s"),
-    ("v_start", "v", "Lateral speed at the start, left positive (body frame)", "m/s"),
-    ("r_start", "r", "Yaw rate at the start", "rad/s"),
-    ("X_start", "X", "Earth-frame position X at the start", "m"),
-    ("Y_start", "Y", "Earth-frame position Y at the start", "m"),
-    ("psi_start", "psi", "Heading at the start, from X towards Y", "rad"),
+    ("u_start", "u", "Forward speed at the start (body frame)", "m/s", SPEED),
+    ("v_start", "v", "Lateral speed at the start, left positive (body frame)", "m/s", SPEED),
+    ("r_start", "r", "Yaw rate at the start", "rad/s", 1e3),
+    ("X_start", "X", "Earth-frame position X at the start", "m", POSITION),
+    ("Y_start", "Y", "Earth-frame position Y at the start", "m", POSITION),
+    ("psi_start", "psi", "Heading at the start, from X towards Y", "rad", 1e6),
 )
-"""Start-value parameter, the state it sets, description, unit."""
+"""Start-value parameter, the state it sets, description, unit, bound of its magnitude."""
 
-FORCES = (("F_L", "Longitudinal ground force on the track at C, forward positive", "N"),
-          ("F_T", "Transverse ground force on the track at C, left positive", "N"),
-          ("M_z", "Yaw moment of the ground forces about C", "N.m"))
+FORCES = (("F_L", "Longitudinal ground force on the track at C, forward positive", "N", 1e9),
+          ("F_T", "Transverse ground force on the track at C, left positive", "N", 1e9),
+          ("M_z", "Yaw moment of the ground forces about C", "N.m", 1e10))
+"""Per-track force inputs: name, description, unit, bound of the magnitude."""
 
 STEP_DERIVATIVES = (
     ("F_L", "v_x", "N.s/m"), ("F_L", "v_y", "N.s/m"), ("F_L", "omega_z", "N.s/rad"),
@@ -67,6 +81,10 @@ STEP_DERIVATIVES = (
     ("M_z", "v_x", "N.s"), ("M_z", "v_y", "N.s"), ("M_z", "omega_z", "N.m.s/rad"),
 )
 """The step derivatives, in the order of :class:`vehicle_fmus.chassis.TrackForces`."""
+
+DERIVATIVE_BOUNDS = {"N.s/m": 1e12, "N.s/rad": 1e13, "N.s": 1e13, "N.m.s/rad": 1e14}
+"""Bound of a step derivative's magnitude, by unit: a load of 1e9 N over a regularisation speed of
+1e-3 m/s (the reference track's is 2e6 N s/m), times a lever of 10 m per rad or m."""
 
 TRACK_OUTPUTS = (
     ("v_x", "Velocity of the track's C along the track (track frame)", "m/s"),
@@ -94,15 +112,17 @@ BODY_OUTPUTS = (
 )
 
 VARIABLES = (
-    tuple(Variable(name, PARAMETER, text, unit, getattr(_defaults, name)) for name, text, unit in PARAMETERS)
+    tuple(Variable(name, PARAMETER, text, unit, getattr(_defaults, name), minimum=low, maximum=high)
+          for name, text, unit, (low, high) in PARAMETERS)
     + (Variable("quasi_static", PARAMETER, "0: heave, roll and pitch are states; 1: quasi-static load "
                 "transfer from the ground forces of the last step", None, _defaults.quasi_static, INTEGER,
                 minimum=0, maximum=QUASI_STATIC),)
-    + tuple(Variable(name, PARAMETER, text, unit) for name, _, text, unit in START_STATE)
-    + tuple(Variable(f"{name}_{side}", INPUT, f"{text} ({side} track)", unit)
-            for side in SIDES for name, text, unit in FORCES)
+    + tuple(Variable(name, PARAMETER, text, unit, **within(bound)) for name, _, text, unit, bound in START_STATE)
+    + tuple(Variable(f"{name}_{side}", INPUT, f"{text} ({side} track)", unit, **within(bound))
+            for side in SIDES for name, text, unit, bound in FORCES)
     + tuple(Variable(f"d{force}_d{velocity}_{side}", INPUT, f"Derivative of {force} with respect to "
-                     f"{velocity} over one step ({side} track; docs/coupling.md)", unit)
+                     f"{velocity} over one step ({side} track; docs/coupling.md)", unit,
+                     **within(DERIVATIVE_BOUNDS[unit]))
             for side in SIDES for force, velocity, unit in STEP_DERIVATIVES)
     + tuple(Variable(f"{name}_{side}", OUTPUT, f"{text} ({side} track)", unit)
             for side in SIDES for name, text, unit in TRACK_OUTPUTS)
@@ -126,7 +146,7 @@ class ChassisSlave(FmuSlave):
 
     def build_model(self):
         value = self.value
-        parameters = ChassisParameters(**{name: value(name) for name, _, _ in PARAMETERS},
+        parameters = ChassisParameters(**{name: value(name) for name, _, _, _ in PARAMETERS},
                                        quasi_static=value("quasi_static"))
         problems = parameters.problems()
         if problems:
@@ -135,7 +155,7 @@ class ChassisSlave(FmuSlave):
         return []
 
     def start_states(self):
-        self.state = self.model.initial_state(**{state: self.value(name) for name, state, _, _ in START_STATE})
+        self.state = self.model.initial_state(**{state: self.value(name) for name, state, _, _, _ in START_STATE})
 
     def compute_outputs(self):
         s = self.state

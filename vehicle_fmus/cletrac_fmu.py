@@ -31,10 +31,13 @@ forward; ``M_brake_torque_*`` is the brake torque acting, the report's
 ``M_b = -M_5`` (eq. A.27), positive when it retards a drum turning forward,
 never above the capacity; ``omega_shaft_*`` are the output shafts omega_2,
 omega_4 before the final drive (the sprocket side turns at ``omega_shaft/U_t``).
-A negative brake capacity or step response ``domega_drive_dtau_drive_*`` is
-refused by fmi2SetReal with an error naming the input and the value (the old
-value stays), like a non-finite value: a negative capacity would make the
-brake a motor, a negative response a negative inertia.
+Every parameter and input declares the range the model computes with
+(``min``/``max`` in the model description): an input outside it is refused at
+fmi2SetReal with an error naming the input and the value (the old value
+stays), a parameter at fmi2ExitInitializationMode.  The brake capacities and
+the step responses ``domega_drive_dtau_drive_*`` are bounded below by 0: a
+negative capacity would make the brake a motor, a negative response a
+negative inertia.
 """
 
 from __future__ import annotations
@@ -42,7 +45,7 @@ from __future__ import annotations
 import operator
 
 from fmu_kit.slave import FmuSlave
-from fmu_kit.variables import INPUT, OUTPUT, PARAMETER, Variable
+from fmu_kit.variables import INPUT, OUTPUT, PARAMETER, Variable, within
 from pythonfmu import DefaultExperiment
 
 from .cletrac import (CletracParameters, DriveLine, Inputs, advance, brake_torque, coupled_step, coupled_torques,
@@ -51,38 +54,52 @@ from .cletrac import (CletracParameters, DriveLine, Inputs, advance, brake_torqu
 _defaults = CletracParameters()
 
 INPUT_NAMES = Inputs._fields
-NON_NEGATIVE_INPUTS = ("M_brake_left", "M_brake_right", "domega_drive_dtau_drive_left",
-                       "domega_drive_dtau_drive_right")
+
+TORQUE = 1e9
+"""Bound of the engine torque and the brake capacities [N m] (the reference engine gives 670 N m)."""
+SPROCKET_SPEED = 1e5
+"""Bound of the sprocket speeds [rad/s]: 1 km/s on a sprocket of 2 cm radius."""
+RATIO = (1e-2, 1e3)
+"""Gear ratios U_t, U_m."""
+INERTIA = (1e-4, 1e6)
+"""Inertias J_c, J_b [kg m^2]."""
 
 VARIABLES = (
     # parameters
     Variable("U_p", PARAMETER, "Basic speed ratio of the planetary gear (eq. A.18; 0 < U_p < 1)", "1",
-             _defaults.U_p),
+             _defaults.U_p, minimum=1e-3, maximum=0.999),
     Variable("U_t", PARAMETER, "Final drive ratio, output shaft speed over sprocket speed (eq. A.30)", "1",
-             _defaults.U_t),
+             _defaults.U_t, minimum=RATIO[0], maximum=RATIO[1]),
     Variable("U_m", PARAMETER, "Engine-side ratio, engine speed over carrier speed (eq. A.27)", "1",
-             _defaults.U_m),
+             _defaults.U_m, minimum=RATIO[0], maximum=RATIO[1]),
     Variable("J_c", PARAMETER, "Engine and transmission inertia reduced to the carrier (eq. A.25; tracks "
-             "and vehicle excluded)", "kg.m2", _defaults.J_c),
+             "and vehicle excluded)", "kg.m2", _defaults.J_c,
+             minimum=INERTIA[0], maximum=INERTIA[1]),
     Variable("J_b", PARAMETER, "Transmission inertia reduced to the brake shaft (eq. A.26)", "kg.m2",
-             _defaults.J_b),
-    Variable("omega_brake_s", PARAMETER, "Brake regularisation speed", "rad/s", _defaults.omega_brake_s),
+             _defaults.J_b, minimum=INERTIA[0], maximum=INERTIA[1]),
+    Variable("omega_brake_s", PARAMETER, "Brake regularisation speed", "rad/s", _defaults.omega_brake_s,
+             minimum=1e-6, maximum=1e3),
     Variable("K_shaft", PARAMETER, "Drive-shaft torsional stiffness at the sprocket", "N.m/rad",
-             _defaults.K_shaft),
+             _defaults.K_shaft, minimum=1.0, maximum=1e12),
     Variable("c_shaft", PARAMETER, "Drive-shaft torsional damping at the sprocket", "N.m.s/rad",
-             _defaults.c_shaft, minimum=0.0),
+             _defaults.c_shaft, minimum=0.0, maximum=1e10),
     Variable("omega_carrier_start", PARAMETER, "Carrier speed at the start, straight running (u0 U_t / r "
-             "for a vehicle at speed u0)", "rad/s", 0.0),
+             "for a vehicle at speed u0)", "rad/s", 0.0,
+             **within(SPROCKET_SPEED * RATIO[1])),
     # inputs
-    Variable("M_engine", INPUT, "Engine torque (carrier torque U_m M_engine)", "N.m"),
-    Variable("M_brake_left", INPUT, "Capacity of the left steering brake (>= 0)", "N.m", minimum=0.0),
-    Variable("M_brake_right", INPUT, "Capacity of the right steering brake (>= 0)", "N.m", minimum=0.0),
-    Variable("omega_drive_left", INPUT, "Speed of the left sprocket (left track's omega_drive)", "rad/s"),
-    Variable("omega_drive_right", INPUT, "Speed of the right sprocket (right track's omega_drive)", "rad/s"),
+    Variable("M_engine", INPUT, "Engine torque (carrier torque U_m M_engine)", "N.m", **within(TORQUE)),
+    Variable("M_brake_left", INPUT, "Capacity of the left steering brake (>= 0)", "N.m", minimum=0.0,
+             maximum=TORQUE),
+    Variable("M_brake_right", INPUT, "Capacity of the right steering brake (>= 0)", "N.m", minimum=0.0,
+             maximum=TORQUE),
+    Variable("omega_drive_left", INPUT, "Speed of the left sprocket (left track's omega_drive)", "rad/s",
+             **within(SPROCKET_SPEED)),
+    Variable("omega_drive_right", INPUT, "Speed of the right sprocket (right track's omega_drive)", "rad/s",
+             **within(SPROCKET_SPEED)),
     Variable("domega_drive_dtau_drive_left", INPUT, "Step response of the left sprocket speed to its torque "
-             "(left track's domega_drive_dtau_drive, >= 0)", "rad/(N.m.s)", minimum=0.0),
+             "(left track's domega_drive_dtau_drive, >= 0)", "rad/(N.m.s)", minimum=0.0, maximum=1e6),
     Variable("domega_drive_dtau_drive_right", INPUT, "Step response of the right sprocket speed to its "
-             "torque (right track's domega_drive_dtau_drive, >= 0)", "rad/(N.m.s)", minimum=0.0),
+             "torque (right track's domega_drive_dtau_drive, >= 0)", "rad/(N.m.s)", minimum=0.0, maximum=1e6),
     # outputs
     Variable("tau_drive_left", OUTPUT, "Drive-shaft torque on the left sprocket over the coming step (its "
              "value at the step end, backward Euler)", "N.m", depends_on=INPUT_NAMES),
@@ -115,24 +132,9 @@ class CletracTransmissionSlave(FmuSlave):
         super().__init__(**kwargs)
         self._solved = (None, None, None)  # (state, inputs, coupled_step) of the last communication point
         self._inputs = operator.itemgetter(*(self.vr[name] for name in INPUT_NAMES))
-        self._non_negative = {self.vr[name] for name in NON_NEGATIVE_INPUTS}
 
     def _input_values(self) -> Inputs:
         return Inputs._make(self._inputs(self.values))
-
-    def set_values(self, vrs, values) -> None:
-        """Refuse negative brake capacities and step responses; the rest as every FMU shell."""
-        if self._non_negative.isdisjoint(vrs) or min(values) >= 0.0:
-            super().set_values(vrs, values)
-            return
-        accepted = []
-        for vr, value in zip(vrs, values):
-            if vr in self._non_negative and value < 0.0:
-                self.error(f"{self.instance_name}: input {self.VARIABLES[vr].name} = {value!r} is refused: "
-                           f"it must be >= 0; keeping {self.values[vr]!r}")
-            else:
-                accepted.append((vr, value))
-        super().set_values([vr for vr, _ in accepted], [value for _, value in accepted])
 
     def build_model(self):
         value = self.value

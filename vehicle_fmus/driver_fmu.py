@@ -2,7 +2,9 @@
 
 Input ``speed`` (the chassis's forward speed ``u``), output ``M_engine`` (to
 the transmission).  ``M_engine`` depends directly on ``speed`` (the
-proportional part); the integrator is the FMU's state.
+proportional part); the integrator is the FMU's state.  Every parameter and
+the input declare the range the model computes with (speeds of 1 km/s,
+torques and gains of 1e9).
 """
 
 from __future__ import annotations
@@ -10,21 +12,27 @@ from __future__ import annotations
 from typing import NamedTuple
 
 from fmu_kit.slave import FmuSlave
-from fmu_kit.variables import INPUT, OUTPUT, PARAMETER, Variable
+from fmu_kit.variables import INPUT, OUTPUT, PARAMETER, Variable, within
 from pythonfmu import DefaultExperiment
 
 from .driver import DriverParameters, engine_torque, integrate
 
 _defaults = DriverParameters()
+SPEED = 1e3
+"""Bound of the speeds [m/s]."""
+TORQUE = 1e9
+"""Bound of the engine torques [N m] (the reference engine gives 670 N m)."""
 
 VARIABLES = (
-    Variable("v_ref", PARAMETER, "Forward speed to hold", "m/s", _defaults.v_ref),
-    Variable("K_p", PARAMETER, "Proportional gain", "N.s", _defaults.K_p, minimum=0.0),
-    Variable("K_i", PARAMETER, "Integral gain", "N", _defaults.K_i, minimum=0.0),
-    Variable("M_feedforward", PARAMETER, "Engine torque at zero speed error", "N.m", _defaults.M_feedforward),
-    Variable("M_min", PARAMETER, "Smallest engine torque (engine braking)", "N.m", _defaults.M_min),
-    Variable("M_max", PARAMETER, "Largest engine torque", "N.m", _defaults.M_max),
-    Variable("speed", INPUT, "Forward speed of the vehicle (chassis u)", "m/s"),
+    Variable("v_ref", PARAMETER, "Forward speed to hold", "m/s", _defaults.v_ref, **within(SPEED)),
+    Variable("K_p", PARAMETER, "Proportional gain", "N.s", _defaults.K_p, minimum=0.0, maximum=1e9),
+    Variable("K_i", PARAMETER, "Integral gain", "N", _defaults.K_i, minimum=0.0, maximum=1e9),
+    Variable("M_feedforward", PARAMETER, "Engine torque at zero speed error", "N.m", _defaults.M_feedforward,
+             **within(TORQUE)),
+    Variable("M_min", PARAMETER, "Smallest engine torque (engine braking)", "N.m", _defaults.M_min,
+             **within(TORQUE)),
+    Variable("M_max", PARAMETER, "Largest engine torque", "N.m", _defaults.M_max, **within(TORQUE)),
+    Variable("speed", INPUT, "Forward speed of the vehicle (chassis u)", "m/s", **within(SPEED)),
     Variable("M_engine", OUTPUT, "Engine torque demand", "N.m", depends_on=("speed",)),
     Variable("speed_error", OUTPUT, "v_ref - speed", "m/s", depends_on=("speed",)),
 )

@@ -1,6 +1,6 @@
-"""The chassis: one rigid body on two tracks, with the report's track suspension (DESIGN.md 6).
+"""The chassis: one rigid body on two tracks, with the report's track suspension (docs/model.md 6).
 
-Frames and signs (DESIGN.md 2, 6).  Body frame at the centre of gravity (CG):
+Frames and signs (docs/model.md 2, 6).  Body frame at the centre of gravity (CG):
 x forward, y left, z up.  Earth frame (X, Y) in the ground plane (on a slope:
 the inclined plane), heading ``psi`` from X towards Y.  Track i sits at
 ``(x_t, y_i, -h)`` with ``y_left = +B/2``, ``y_right = -B/2``: its mid-point C
@@ -20,7 +20,7 @@ direction ``slope_direction``::
 
     (g_x, g_y) = g sin(slope_angle) (cos(slope_direction - psi), sin(slope_direction - psi))
 
-Track i moves with (DESIGN.md 6) ``v_x = u - r y_i``, ``v_y = v + r x_t``,
+Track i moves with (docs/model.md 6) ``v_x = u - r y_i``, ``v_y = v + r x_t``,
 ``omega_z = r``: ``w_i = T_i nu`` with ``T_i = [[1, 0, -y_i], [0, 1, x_t], [0, 0, 1]]``,
 and its forces act on the body as the wrench ``T_i^T (F_L, F_T, M_z)``.
 
@@ -108,15 +108,15 @@ _SINGULAR_PIVOT = 1e-13
 
 @dataclass(frozen=True)
 class ChassisParameters:
-    """Parameters of the chassis; defaults are the reference vehicle (DESIGN.md section 8).
+    """Parameters of the chassis; defaults are the reference vehicle (docs/model.md section 9).
 
-    m, I_z, h, B and g are DESIGN.md's.  The others are this project's
+    m, I_z, h, B and g are the reference vehicle's.  The others are this project's
     plausible M113-class choices:
 
     - ``I_x``, ``I_y``: Project Chrono's M113 hull (projectchrono/chrono,
       ``src/chrono_models/vehicle/m113/M113_Chassis.cpp``:
       13 983, 27 288, 28 806 kg m^2 about x, y, z), scaled by 30 000 / 28 806
-      so that I_z is DESIGN.md's: 14 600 and 28 400 kg m^2.
+      so that I_z is the reference vehicle's: 14 600 and 28 400 kg m^2.
     - ``k_z``: five road-wheel stations, each with Project Chrono's M113
       torsion spring of 2.5e4 N m/rad on a road arm of 0.288 m horizontal
       reach (``M113_Suspension.cpp``): a wheel rate of 2.5e4 / 0.288^2 =

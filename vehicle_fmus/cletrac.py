@@ -55,7 +55,7 @@ the vehicle's mass in the chassis FMU.  In the report's quantities
 (A.29): ``tau_R + tau_L = U_t (U_m M_engine + M_5 + M_6 - J_c d(omega_c)/dt)``.
 
 Brakes: friction elements of capacity ``C >= 0``, regularised like the ground
-contact (DESIGN.md section 4) with the speed ``omega_brake_s``::
+contact (docs/model.md section 4) with the speed ``omega_brake_s``::
 
     M_5 = -C_L omega_bL / max(|omega_bL|, omega_brake_s)
 
@@ -100,10 +100,10 @@ from typing import NamedTuple
 
 @dataclass(frozen=True)
 class CletracParameters:
-    """Parameters of the transmission; plausible M113-class values (DESIGN.md sections 7, 8).
+    """Parameters of the transmission; plausible M113-class values (docs/model.md sections 7, 9).
 
     - ``U_p = 0.2``: the reference vehicle's basic planetary ratio (full-brake
-      speed ratio 1.5, DESIGN.md section 8).
+      speed ratio 1.5, docs/model.md section 9).
     - ``U_t = 4``: final drive.  With the 0.3 m sprocket radius, 4 m/s is
       13.3 rad/s at the sprocket and 53 rad/s at the carrier.
     - ``U_m = 3``: engine to carrier in the gear used for the 4-6 m/s

@@ -1,4 +1,4 @@
-"""The driver: an engine-torque controller holding the forward speed (DESIGN.md section 9.3).
+"""The driver: an engine-torque controller holding the forward speed (docs/model.md section 8).
 
 The speed family of the report (Fig. 6.3) holds the vehicle at 4, 5 or 6 m/s
 while the inner drum is braked; without that feedback a constant engine torque

@@ -5,7 +5,7 @@ writes each system of :data:`SYSTEMS` into ``dist/<name>.ssp`` (SSP 1.0), and
 every master -- the project's own (:mod:`vehicle_fmus.master`), fmpy's,
 libcosim -- reads it from there.  ``TrackedVehicle`` takes the engine torque as
 an input; ``TrackedVehicleWithDriver`` adds a Driver FMU that holds the
-forward speed with it (DESIGN.md section 9.3).  The signals follow DESIGN.md section 1 and docs/coupling.md: the
+forward speed with it (docs/model.md section 8).  The signals follow docs/model.md section 1 and docs/coupling.md: the
 chassis gives each track its velocities and normal load, each track returns its
 ground forces with their step derivatives, and the transmission and the
 tracks exchange sprocket torque and speed.

@@ -35,7 +35,7 @@ _TENSION_MAX_ITERATIONS = 50
 
 @dataclass(frozen=True)
 class TrackParameters:
-    """Parameters of one track; defaults are the reference vehicle (DESIGN.md section 8).
+    """Parameters of one track; defaults are the reference vehicle (docs/model.md section 9).
 
     ``alpha`` (0.2 rad, about 11 degrees) and ``J_drive`` (50 kg m^2: a track
     belt of about 550 kg moving at the sprocket pitch radius of 0.3 m) are

@@ -4,7 +4,7 @@ One FMU, instantiated once per track.  Its interface mirrors the report's
 ADAMS/DADS track module (section 3.1): the chassis gives the velocities of the
 track mid-point C and the normal load with its pitch moment, the drive line
 gives the sprocket torque (or the belt speed); the module returns the ground
-forces at C and where the normal load sits.  Frames and signs: DESIGN.md
+forces at C and where the normal load sits.  Frames and signs: docs/model.md
 section 2 (track frame at C, x forward, y left, z up).
 
 Drive modes (parameter ``drive_mode``):

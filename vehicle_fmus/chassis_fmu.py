@@ -6,7 +6,7 @@ its motion in the track frame (``v_x, v_y, omega_z``) and its normal load
 (``F_L, F_T, M_z``) with their nine step derivatives (docs/coupling.md), which
 its linearly implicit step uses so that the stiff ground contact is stable at
 any communication step.  Equations, frames and signs: the module docstring of
-:mod:`vehicle_fmus.chassis` (DESIGN.md sections 2 and 6).
+:mod:`vehicle_fmus.chassis` (docs/model.md sections 2 and 6).
 
 Every output is a function of the states only (the accelerations ``a_x, a_y``
 and, with ``quasi_static = 1``, the loads are those of the last step): no

@@ -1,6 +1,6 @@
 """The CletracTransmission FMU: a thin FMI shell over :mod:`vehicle_fmus.cletrac`.
 
-The transmission of the vehicle (DESIGN.md section 7, report Appendix A): the
+The transmission of the vehicle (docs/model.md section 7, report Appendix A): the
 engine torque ``M_engine`` drives the carrier, the steering brakes of capacity
 ``M_brake_left/right`` act on the drums, and a drive-shaft spring-damper per
 side connects the output shaft (through the final drive) with the sprocket of

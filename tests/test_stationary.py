@@ -1,17 +1,22 @@
-"""The stationary (Jakobsson) solver: its balances, Wong's closed forms in their limits, the critical speed."""
+"""The stationary (Jakobsson) solver: its balances, Wong's closed forms in their limits, every branch of
+turns, the critical speed as the limit of existence, stability, and the speed-held co-simulation."""
 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
+import numpy as np
 import pytest
+from scipy.optimize import root
 
-from track_fmu.track import TrackParameters
+from track_fmu.track import Track, TrackParameters
 from vehicle_fmus import cli
-from vehicle_fmus.chassis import ChassisParameters
+from vehicle_fmus.chassis import Chassis, ChassisParameters, ChassisState
 from vehicle_fmus.cletrac import CletracParameters, generalized_forces, stationary_torques
-from vehicle_fmus.stationary import (NoStationaryTurn, brake_steer_torques, critical_speed, steady_turn,
-                                     steady_turn_radius)
+from vehicle_fmus.scenario import load, run_scenario
+from vehicle_fmus.stationary import (NoStationaryTurn, brake_steer_torques, critical_speed, largest_ratio,
+                                     stability, steady_turn, steady_turn_radius, steady_turns)
 
 
 def test_the_turn_balances_forces_and_moments():
@@ -70,6 +75,115 @@ def test_no_stationary_turn_above_the_critical_speed_between_5_and_6_m_s():
         steady_turn(6.0, 1.5)
 
 
+def _balance_errors(turn, chassis=ChassisParameters()):
+    """The stationary balances recomputed from the turn's track forces, relative to the weight."""
+    left, right = turn.tracks
+    m, B, weight = chassis.m, chassis.B, chassis.m * chassis.g
+    return (abs(left.F_L + right.F_L + m * turn.lateral_speed * turn.yaw_rate) / weight,
+            abs(left.F_T + right.F_T - m * turn.speed * turn.yaw_rate) / weight,
+            abs(left.M_z + right.M_z - 0.5 * B * (left.F_L - right.F_L)) / (weight * B))
+
+
+def _recount(speed, ratio, v_end=-6.0, samples=1200):
+    """An independent count of the turns: continuation in the lateral speed v (not along the curve),
+    solving at each v for yaw rate, inner belt, ratio and deflection, and counting U = ratio crossings."""
+    chassis, track = Chassis(ChassisParameters()), Track(TrackParameters())
+    p = chassis.parameters
+    r0 = 1e-3
+    z = [r0, speed - 0.5 * p.B * r0, (speed + 0.5 * p.B * r0) / (speed - 0.5 * p.B * r0), 0.0, 0.0, 0.0]
+    crossings, last = 0, None
+    for v in np.linspace(-1e-5, v_end, samples):
+        def residuals(z):
+            state = ChassisState(0.0, 0.0, 0.0, speed, v, z[0], *z[3:], 0.0, 0.0, 0.0, 0.0, 0.0)
+            tracks = [track.respond(*inputs, belt)
+                      for inputs, belt in zip(chassis.track_inputs(state), (z[1], z[1] * z[2]))]
+            load = (0.0, p.h * sum(t.F_T for t in tracks), -p.h * sum(t.F_L for t in tracks))
+            deflection = [sum(chassis.stiffness[i][j] * z[3 + j] for j in range(3)) - load[i] for i in range(3)]
+            weight = p.m * p.g
+            return [(sum(t.F_L for t in tracks) + p.m * v * z[0]) / weight,
+                    (sum(t.F_T for t in tracks) - p.m * speed * z[0]) / weight,
+                    sum(t.M_z - y * t.F_L for t, y in zip(tracks, chassis.track_y)) / (weight * track.parameters.L),
+                    *(d / weight for d in deflection)]
+        solution = root(residuals, z, method="hybr", options={"xtol": 1e-12})
+        assert max(abs(x) for x in solution.fun) < 1e-9, f"the v-continuation lost the curve at v = {v}"
+        z = list(solution.x)
+        if last is not None and (last - ratio) * (z[2] - ratio) < 0.0:
+            crossings += 1
+        last = z[2]
+    return crossings
+
+
+def test_both_branches_at_5_5_m_s_are_solved_and_balanced():
+    """At 5.5 m/s U along the turns has a low-slip and a large-slip hump; at U = 1.478 (between the dip
+    and the low-slip top) the ratio crosses both humps twice: four turns, every one balanced."""
+    turns = steady_turns(5.5, 1.478)
+    assert [t.branch for t in turns] == ["low-slip", "large-slip", "large-slip", "large-slip"]
+    assert [t.index for t in turns] == [1, 2, 3, 4]
+    assert [t.lateral_speed for t in turns] == sorted((t.lateral_speed for t in turns), reverse=True)
+    for turn in turns:
+        assert max(_balance_errors(turn)) < 1e-8
+        assert turn.ratio == pytest.approx(1.478, rel=1e-9) and turn.yaw_rate > 0.0
+        assert turn.radius == pytest.approx(math.hypot(turn.speed, turn.lateral_speed) / turn.yaw_rate)
+    assert _recount(5.5, 1.478) == len(turns)
+    # at the full-brake ratio 1.5 the low-slip branch has ended (at 5.42 m/s): two large-slip turns,
+    # the one with r about 0.96 rad/s and v about -1.3 m/s stable, the other unstable
+    full_brake = steady_turns(5.5, 1.5)
+    assert [t.branch for t in full_brake] == ["large-slip", "large-slip"]
+    assert 0.9 < full_brake[0].yaw_rate < 1.0 and -1.4 < full_brake[0].lateral_speed < -1.2
+    for turn in full_brake:
+        assert max(_balance_errors(turn)) < 1e-8 and turn.ratio == pytest.approx(1.5, rel=1e-9)
+    assert _recount(5.5, 1.5) == 2
+    assert [stability(t).stable for t in full_brake] == [True, False]
+    assert steady_turn(5.5, 1.5) == full_brake[0]
+
+
+def test_stability_alternates_along_the_curve_and_the_low_slip_turn_is_stable():
+    """Along the curve of turns a stable and an unstable turn alternate (the ratio's crossings of U
+    rise and fall in turn); the low-slip turn the co-simulation settles on below 5 m/s is stable."""
+    assert [stability(t).stable for t in steady_turns(5.5, 1.478)] == [True, False, True, False]
+    for speed in (2.0, 4.0):
+        low, *others = steady_turns(speed, 1.5)
+        assert low.branch == "low-slip" and stability(low).stable
+        assert others and not any(stability(t).stable for t in others)
+        eigenvalues = stability(low).eigenvalues
+        assert all(z.real < 0.0 for z in eigenvalues)
+
+
+def test_the_critical_speed_is_the_limit_of_existence_over_every_branch():
+    limit = critical_speed(1.5)
+    assert 5.5 < limit < 5.7
+    below, above = steady_turns(limit - 0.005, 1.5), steady_turns(limit + 0.005, 1.5)
+    assert below and all(t.branch == "large-slip" for t in below) and above == []
+    for turn in below:
+        assert max(_balance_errors(turn)) < 1e-8
+    # the fold: the top of U over the curve comes down to the ratio there
+    assert largest_ratio(limit) == pytest.approx(1.5, abs=1e-3)
+    assert largest_ratio(limit - 0.05) > 1.5 > largest_ratio(limit + 0.05)
+    # the low-slip branch alone ends lower (where the previous solver stopped)
+    assert any(t.branch == "low-slip" for t in steady_turns(5.40, 1.5))
+    assert not any(t.branch == "low-slip" for t in steady_turns(5.45, 1.5))
+
+
+def test_the_speed_held_run_at_5_5_m_s_settles_on_the_large_slip_turn(built_fmus):
+    """The speed family's scenario (driver holding the speed, inner drum held) at 5.5 m/s, a coarse
+    step: it settles on the stable large-slip turn of the solver (at the run's own speed and belt ratio)."""
+    ssp = built_fmus["TrackedVehicleWithDriver"]
+    result = run_scenario(replace(load("speed-hold"), speed=5.5), ssp, step=0.05, stop_time=40.0)
+    time_ = result.column("time")
+    last = time_ >= time_[-1] - 5.0
+    u, v, r = (result.column(f"chassis.{name}") for name in ("u", "v", "r"))
+    for signal in (u, v, r):
+        assert np.ptp(signal[last]) < 1e-4 * abs(signal[-1])  # settled
+    ratio = result.column("track_right.v_belt")[-1] / result.column("track_left.v_belt")[-1]
+    assert ratio == pytest.approx(1.5, abs=1e-3)
+    turns = steady_turns(float(u[-1]), float(ratio))
+    settled = min(turns, key=lambda t: abs(t.yaw_rate - r[-1]))
+    assert settled.branch == "large-slip" and stability(settled).stable
+    assert settled.yaw_rate == pytest.approx(r[-1], rel=1e-3)
+    assert settled.lateral_speed == pytest.approx(v[-1], rel=1e-3)
+    assert not any(t.branch == "low-slip" for t in turns)
+
+
 def test_cletrac_torques_hold_the_stationary_turn():
     parameters = CletracParameters()
     turn = steady_turn(4.0, 1.5)
@@ -86,13 +200,28 @@ def test_cletrac_torques_hold_the_stationary_turn():
     assert brake_steer_torques(4.0, 2.0) == pytest.approx((torques.engine, 2.0 * torques.brake))
 
 
-def test_steady_command_prints_the_turn_and_reports_the_critical_speed(capsys):
+def test_steady_command_prints_every_turn_and_reports_the_critical_speed(capsys):
     assert cli.main(["steady", "--speed", "4"]) == 0
     out = capsys.readouterr().out
     assert "yaw rate" in out and "spin pole e_y" in out and "brake torque M_bs" in out
+    assert "CG path radius" in out and "side-slip" in out
+    assert cli.main(["steady", "--speed", "5.5"]) == 0
+    out = capsys.readouterr().out
+    rows = [line.split() for line in out.splitlines() if line[:2].strip().isdigit()]
+    turns = steady_turns(5.5, 1.5)
+    assert len(rows) == len(turns) == 2
+    for row, turn in zip(rows, turns):
+        assert row[1] == turn.branch and float(row[2]) == pytest.approx(turn.yaw_rate, abs=1e-5)
+        assert float(row[3]) == pytest.approx(turn.lateral_speed, abs=1e-5)
+        assert float(row[4]) == pytest.approx(turn.radius, abs=1e-4)
+        assert row[-1] == ("stable" if stability(turn).stable else "unstable")
     assert cli.main(["steady", "--speed", "6"]) == 1
     err = capsys.readouterr().err
-    assert "no stationary turn" in err and "critical speed 5.4" in err
+    assert "no stationary turn" in err and f"critical speed {critical_speed(1.5):.3f}" in err
+    for speed in ("-1", "0"):
+        assert cli.main(["steady", "--speed", speed]) == 2
+        err = capsys.readouterr().err
+        assert "speed must be positive" in err and "critical" not in err
     assert cli.main(["steady", "--speed", "4", "--brake", "right"]) == 0
     assert "right turn" in capsys.readouterr().out
     assert math.isfinite(steady_turn(1.0, 1.2).radius)

@@ -3,6 +3,7 @@
     track-cosim list
     track-cosim run SCENARIO [--step H] [--stop T] [--set NAME=VALUE ...] [--out DIR] [--ssp FILE]
     track-cosim steady --speed V [--ratio U | --radius R] [--brake left|right] [--set NAME=VALUE ...]
+                       (every stationary turn, one row each, its stability; exit 1 if none exists)
     track-cosim report [--out DIR] [--quick]
     track-cosim sweep SCENARIO --grid NAME=START:STOP:N ... [--scheduler ADDRESS] [--out DIR]  (vehicle_fmus.sweep)
 
@@ -98,26 +99,37 @@ def _run(args) -> int:
 
 
 def _steady(args) -> int:
+    """Every stationary turn at the speed (and ratio, or the turn at the radius), each with its stability."""
     overrides = dict(args.set)
+    if not (args.speed > 0.0 and args.speed < float("inf")):
+        print(f"error: --speed {args.speed:g}: the speed must be positive (a forward turn, in m/s)", file=sys.stderr)
+        return 2
     try:
         chassis, track, cletrac = stationary.reference_parameters(overrides)
-        full_brake = (1.0 + cletrac.U_p) / (1.0 - cletrac.U_p)
+        ratio = args.ratio or (1.0 + cletrac.U_p) / (1.0 - cletrac.U_p)
         if args.radius is not None:
-            turn = stationary.steady_turn_radius(args.speed, args.radius, chassis, track)
+            turns = [stationary.steady_turn_radius(args.speed, args.radius, chassis, track)]
         else:
-            turn = stationary.steady_turn(args.speed, args.ratio or full_brake, chassis, track)
+            turns = stationary.steady_turns(args.speed, ratio, chassis, track)
+        if not turns:
+            limit = stationary.critical_speed(ratio, chassis, track)
+            where = (f"stationary turns with this ratio exist only up to the critical speed {limit:.3f} m/s"
+                     if args.speed > limit else f"(the critical speed at this ratio is {limit:.3f} m/s)")
+            print(f"no stationary turn at u = {args.speed:g} m/s with belt-speed ratio U = {ratio:.4g} on any "
+                  f"branch: {where}", file=sys.stderr)
+            return 1
+        stabilities = [stationary.stability(turn, chassis, track) for turn in turns]
     except stationary.NoStationaryTurn as problem:
         print(f"{problem}", file=sys.stderr)
-        if args.radius is None:
-            ratio = args.ratio or full_brake
-            limit = stationary.critical_speed(ratio, chassis, track)
-            print(f"no stationary turn exists above the critical speed {limit:.3f} m/s at U = {ratio:.4g}",
-                  file=sys.stderr)
         return 1
     except ValueError as problem:
         print(f"error: {problem}", file=sys.stderr)
         return 2
-    print(stationary.describe(turn, cletrac, mirrored=args.brake == "right"))
+    mirrored = args.brake == "right"
+    print(stationary.summary(turns, stabilities, cletrac, mirrored=mirrored))
+    for turn, stable in zip(turns, stabilities):
+        print()
+        print(stationary.describe(turn, cletrac, mirrored=mirrored, stability=stable))
     return 0
 
 
@@ -152,7 +164,8 @@ def main(argv=None) -> int:
     run.add_argument("--ssp", type=Path, help="system file (default: DIST/<the scenario's system>.ssp)")
     run.add_argument("--dist", type=Path, default=DEFAULT_DIST, help=f"built FMUs and systems (default: {DEFAULT_DIST}/)")
     run.set_defaults(handler=_run)
-    steady = commands.add_parser("steady", help="the stationary turn of the whole vehicle (Jakobsson)")
+    steady = commands.add_parser("steady", help="every stationary turn of the whole vehicle at a speed (Jakobsson), "
+                                 "with its stability")
     steady.add_argument("--speed", type=float, required=True, help="forward speed of the CG [m/s]")
     given = steady.add_mutually_exclusive_group()
     given.add_argument("--ratio", type=float, help="outer/inner belt-speed ratio (default: the Cletrac's "

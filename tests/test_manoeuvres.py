@@ -37,8 +37,9 @@ def test_in_the_brake_steer_family_the_drum_stops_sooner_as_k_b_rises_and_all_en
     assert all(np.isfinite(stops)) and stops == sorted(stops, reverse=True) and stops[0] > 2 * stops[-1]
     radii = np.array([run.radius for run in family.runs])
     assert np.ptp(radii) < 0.01 * radii.mean()
-    final_speed = family.runs[0].result.column("chassis.u")[-1]
-    assert radii.mean() == pytest.approx(steady_turn(final_speed, 1.5).radius, rel=0.01)
+    settled_speed = family.runs[0].figures.settling.forward_speed
+    assert radii.mean() == pytest.approx(steady_turn(settled_speed, 1.5).radius, rel=0.01)
+    assert all(run.settled for run in family.runs)
 
 
 def test_the_yaw_rate_converges_at_least_first_order_and_each_step_s_cpu_time_is_recorded(dist, tmp_path):

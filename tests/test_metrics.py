@@ -1,16 +1,20 @@
-"""The summary figures of :mod:`vehicle_fmus.metrics` against closed forms."""
+"""The summary figures of :mod:`vehicle_fmus.metrics` against closed forms, and the report and a sweep
+agreeing on the same run."""
 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 from fmpy import read_model_description
 
-from vehicle_fmus import metrics
+from vehicle_fmus import manoeuvres, metrics
 from vehicle_fmus.cletrac import CletracParameters
 from vehicle_fmus.metrics import SettleCriterion, cg_path_radius, drum_stop_time, settling
+from vehicle_fmus.scenario import load, run_scenario
+from vehicle_fmus.sweep import run_point
 
 CRITERION = SettleCriterion()
 
@@ -179,3 +183,24 @@ def test_the_regularisation_speed_is_the_runs_and_by_default_the_fmus(built_fmus
     start = next(float(v.start) for v in description.modelVariables if v.name == "omega_brake_s")
     assert metrics.brake_regularisation_speed({}) == start == CletracParameters().omega_brake_s
     assert metrics.brake_regularisation_speed({"transmission.omega_brake_s": 0.2, "chassis.m": 1.0}) == 0.2
+
+
+# ---- one definition: the report and a sweep on the same run -------------------------------------
+def test_the_report_and_a_sweep_give_the_same_figures_for_the_same_run(built_fmus):
+    ssp = built_fmus["TrackedVehicle"]
+    scenario = replace(load("brake-steer"), brake_steer={"k_b": 2.0})
+    result = run_scenario(scenario, ssp, stop_time=6.0, step=0.01)
+    report = manoeuvres.figures_of(result, scenario)
+    row = run_point(load("brake-steer"), {"speed": scenario.speed, "brake_steer.k_b": 2.0, "stop_time": 6.0,
+                                          "step": 0.01}, str(ssp))["record"]
+    assert row["status"] == "ok"
+    assert report.settling.settled and row["settled"]
+    assert row["settle_time"] == pytest.approx(report.settling.settle_time, abs=1e-9)
+    assert row["drum_stop_time"] == pytest.approx(report.drum_stop_time, abs=1e-9)
+    assert 0.0 < report.drum_stop_time < 1.0
+    assert row["cg_path_radius"] == pytest.approx(report.settling.radius, rel=1e-9)
+    assert row["settled_yaw_rate"] == pytest.approx(report.settling.yaw_rate, rel=1e-9)
+    # and the radius is the CG's circle of the means, not u/r
+    s = report.settling
+    assert s.radius == pytest.approx(math.hypot(s.forward_speed, s.lateral_speed) / s.yaw_rate, rel=1e-12)
+    assert s.radius > 1.002 * s.forward_speed / s.yaw_rate

@@ -8,7 +8,6 @@ import os
 import signal
 
 import dask
-import numpy as np
 import psutil
 import pyarrow.parquet as pq
 import pytest
@@ -17,7 +16,7 @@ from distributed import Client
 from vehicle_fmus import cli
 from vehicle_fmus.scenario import load
 from vehicle_fmus.stationary import steady_turn
-from vehicle_fmus.sweep import (Axis, SettleCriterion, SweepProgress, benchmark, configure, critical_speed,
+from vehicle_fmus.sweep import (Axis, SweepProgress, benchmark, configure, critical_speed,
                                 grid_points, local_cluster, parse_axis, read_table, run_point, run_sweep)
 
 
@@ -83,17 +82,6 @@ def test_above_the_critical_speed_a_point_is_skipped_or_takes_the_limit_torques(
     assert clamped["torque_speed"] == pytest.approx(limit, abs=1e-2) and clamped["torque_speed"] < 6.0
 
 
-def test_the_settle_criterion_looks_at_the_last_window_only():
-    time = np.linspace(0.0, 10.0, 1001)
-    yaw_rate = 0.5 * (1.0 - np.exp(-time / 2.0))  # changes 0.0058 rad/s over the last 2 s, 0.038 over 5 s
-    criterion = SettleCriterion()
-    figures = criterion.summary(time, yaw_rate, np.full_like(time, 4.0))
-    assert figures["settled"] and figures["yaw_rate_change"] == pytest.approx(0.5 * (np.exp(-4) - np.exp(-5)))
-    assert figures["radius"] == pytest.approx(4.0 / figures["settled_yaw_rate"])
-    assert not criterion.summary(time, yaw_rate, 4.0 + 0.1 * time)["settled"]  # still accelerating
-    assert not SettleCriterion(window=5.0).summary(time, yaw_rate, np.full_like(time, 4.0))["settled"]
-
-
 # ---- the sweep on Dask -------------------------------------------------------------------------
 def test_a_sweep_loses_no_point_when_a_worker_is_killed_and_resumes_with_nothing_left(ssp, cluster, tmp_path):
     _, client = cluster
@@ -132,9 +120,10 @@ def test_a_sweep_loses_no_point_when_a_worker_is_killed_and_resumes_with_nothing
     for k_b in (2.0, 3.0):  # below the critical speed a held drum settles on the stationary circle
         turn = by_point[4.0, k_b]
         assert turn["settled"] and turn["stationary_turn"] and 0.0 < turn["drum_stop_time"] < 1.0
-        stationary = steady_turn(turn["settled_speed"], 1.5)
+        stationary = steady_turn(turn["settled_forward_speed"], 1.5)
         assert turn["settled_yaw_rate"] == pytest.approx(stationary.yaw_rate, rel=0.01)
-        assert turn["radius"] == pytest.approx(stationary.radius, rel=0.01)
+        assert turn["cg_path_radius"] == pytest.approx(stationary.radius, rel=0.01)
+        assert 2.0 < turn["settle_time"] < 6.0
         assert turn["max_lateral_acceleration"] > 1.5
     weak = by_point[4.0, 0.5]  # a brake below its stationary torque never holds the drum
     assert not weak["settled"] and math.isnan(weak["drum_stop_time"]) and weak["settled_speed"] > 4.5
@@ -157,7 +146,8 @@ def test_a_failing_point_is_recorded_with_its_error_and_the_sweep_goes_on(ssp, c
                        progress=False)
     assert (report.ran, report.failed) == (2, 1)
     rows = {row["tracks.mu_T"]: row for row in read_table(tmp_path)}
-    assert rows[0.6]["status"] == "ok" and rows[0.6]["settled"] and abs(rows[0.6]["settled_yaw_rate"]) < 1e-9
+    assert rows[0.6]["status"] == "ok" and abs(rows[0.6]["settled_yaw_rate"]) < 1e-9
+    assert not rows[0.6]["settled"] and math.isnan(rows[0.6]["settle_time"])  # 0.3 s: shorter than the window
     assert rows[-1.0]["status"] == "failed" and rows[-1.0]["series"] is None
     assert "CosimulationError: instance track_left: initialisation failed" in rows[-1.0]["error"]
     assert run_sweep("straight", axes, ssp, tmp_path, fixed={"stop_time": 0.3}, client=client,

@@ -9,7 +9,10 @@
 
 Each command is a thin wrapper over the Python API (:func:`vehicle_fmus.scenario.run_scenario`,
 :func:`vehicle_fmus.scenario.available`); ``run`` writes ``DIR/SCENARIO.csv``
-(column ``time``, then ``instance.variable``) and ``DIR/SCENARIO.png``.
+(column ``time``, then ``instance.variable``) and ``DIR/SCENARIO.png`` and prints
+the run's summary figures (:mod:`vehicle_fmus.metrics`: settled and when, the
+mean yaw rate, speed and CG path radius over the settling window, the drum-stop
+time), the same figures as the report's and a sweep's.
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ import sys
 import time
 from pathlib import Path
 
-from . import report, stationary
+from . import metrics, report, stationary
 from . import scenario as scenarios
 from .master import CosimulationError
 from .plots import plot_run
@@ -95,6 +98,8 @@ def _run(args) -> int:
     result.to_csv(csv_path)
     png_path = plot_run(result, args.out / f"{scenario.name}.png", f"{scenario.name}: {scenario.description}")
     print(f"wrote {csv_path} and {png_path}")
+    figures = metrics.run_figures(result.column, result.columns, {**scenario.parameters, **dict(args.set)})
+    print(metrics.describe(figures))
     return 0
 
 

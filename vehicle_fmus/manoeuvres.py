@@ -2,7 +2,9 @@
 
 Each function runs a family of scenarios on the built systems in ``dist``,
 writes its data as CSV and its figure as PNG into ``out`` and returns a
-summary for the report page (:mod:`vehicle_fmus.report`) and the tests:
+summary for the report page (:mod:`vehicle_fmus.report`) and the tests.  The
+summary figures -- settled, the drum-stop time, the CG path radius -- are
+those of :mod:`vehicle_fmus.metrics`, the same as a sweep's:
 
 - :func:`brake_steer_family`: Gerbert & Olsson's manoeuvre at 4 m/s over the
   brake factor k_b (Fig. 6.2);
@@ -26,12 +28,10 @@ from pathlib import Path
 
 import numpy as np
 
+from . import metrics
 from .master import Result
 from .scenario import Scenario, load, run_scenario, run_scenarios
 from .stationary import critical_speed, steady_turn
-
-DRUM_HELD = 0.05
-"""rad/s: a drum turning slower than the brakes' regularisation speed counts as stopped."""
 
 
 def _plt():
@@ -47,28 +47,6 @@ def _ssp(dist: Path, scenario: Scenario) -> Path:
     return Path(dist) / f"{scenario.system}.ssp"
 
 
-def settled(result: Result, window: float = 2.0, tolerance: float = 2e-3) -> bool:
-    """Whether a turn has settled: yaw rate and speed vary by less than ``tolerance`` (relative)
-    over the last ``window`` seconds, and the vehicle is still moving forward."""
-    time_ = result.column("time")
-    last = time_ >= time_[-1] - window
-    r, u = result.column("chassis.r")[last], result.column("chassis.u")[last]
-    return bool(u[-1] > 0.1 and np.ptp(r) <= tolerance * max(abs(r[-1]), 1e-3)
-                and np.ptp(u) <= tolerance * abs(u[-1]))
-
-
-def turn_radius(result: Result) -> float:
-    """Radius of the CG path at the end of a run, sqrt(u^2 + v^2)/r [m]."""
-    u, v, r = (result.column(f"chassis.{name}")[-1] for name in ("u", "v", "r"))
-    return float(math.hypot(u, v) / r)
-
-
-def drum_stop_time(result: Result) -> float:
-    """First time the left drum turns slower than :data:`DRUM_HELD` (nan if it never does)."""
-    stopped = np.nonzero(np.abs(result.column("transmission.omega_brake_left")) < DRUM_HELD)[0]
-    return float(result.column("time")[stopped[0]]) if len(stopped) else math.nan
-
-
 def _write_columns(path: Path, columns: dict[str, np.ndarray]) -> Path:
     names = list(columns)
     np.savetxt(path, np.column_stack([columns[n] for n in names]), delimiter=",", header=",".join(names),
@@ -78,21 +56,43 @@ def _write_columns(path: Path, columns: dict[str, np.ndarray]) -> Path:
 
 @dataclass
 class FamilyRun:
-    """One run of a family: its label, its record and its summary figures."""
+    """One run of a family: its label, its record and its summary figures (:mod:`vehicle_fmus.metrics`)."""
 
     label: str
     result: Result
-    settled: bool
-    yaw_rate: float
-    radius: float
-    drum_stop_time: float
+    figures: metrics.RunFigures
+
+    @property
+    def settled(self) -> bool:
+        """The run ends settled (:class:`vehicle_fmus.metrics.SettleCriterion`)."""
+        return self.figures.settling.settled
+
+    @property
+    def yaw_rate(self) -> float:
+        """Mean yaw rate over the settling window at the end [rad/s]."""
+        return self.figures.settling.yaw_rate
+
+    @property
+    def radius(self) -> float:
+        """CG path radius of the settling window at the end, sqrt(u^2 + v^2)/|r| [m]."""
+        return self.figures.settling.radius
+
+    @property
+    def drum_stop_time(self) -> float:
+        """First time the left drum is held (:func:`vehicle_fmus.metrics.drum_stop_time`) [s]."""
+        return self.figures.drum_stop_time
+
+
+def figures_of(result: Result, scenario: Scenario) -> metrics.RunFigures:
+    """The summary figures of a run of ``scenario`` (its parameters give the brake's regularisation speed)."""
+    return metrics.run_figures(result.column, result.columns, scenario.parameters)
 
 
 def _family_runs(labels, scenarios, dist, **kwargs) -> list[FamilyRun]:
     """Run the scenarios (all on one system) on the same FMU instances, reset between runs."""
     results = run_scenarios(scenarios, _ssp(dist, scenarios[0]), **kwargs)
-    return [FamilyRun(label, result, settled(result), float(result.column("chassis.r")[-1]), turn_radius(result),
-                      drum_stop_time(result)) for label, result in zip(labels, results)]
+    return [FamilyRun(label, result, figures_of(result, scenario))
+            for label, result, scenario in zip(labels, results, scenarios)]
 
 
 def _family_csv(out: Path, name: str, runs: list[FamilyRun], columns: dict[str, str]) -> None:
@@ -103,8 +103,9 @@ def _family_csv(out: Path, name: str, runs: list[FamilyRun], columns: dict[str, 
     _write_columns(out / f"{name}.csv", series)
     _write_columns(out / f"{name}-summary.csv", {
         "run": np.arange(len(runs)), "settled": np.array([r.settled for r in runs], dtype=float),
+        "settle time [s]": np.array([r.figures.settling.settle_time for r in runs]),
         "yaw rate [rad/s]": np.array([r.yaw_rate for r in runs]),
-        "radius [m]": np.array([r.radius for r in runs]),
+        "CG path radius [m]": np.array([r.radius for r in runs]),
         "drum stop time [s]": np.array([r.drum_stop_time for r in runs])})
 
 
@@ -214,7 +215,8 @@ def step_study(dist: Path, out: Path, steps=(1e-4, 2e-4, 5e-4, 1e-3, 2e-3, 5e-3,
 
 @dataclass
 class StationaryComparison:
-    """Settled co-simulation against the stationary solver, per speed."""
+    """Settled co-simulation against the stationary solver, per speed (the co-simulation's figures are
+    the means over the settling window at the end, the solver runs at their mean forward speed)."""
 
     speeds: np.ndarray
     cosim_yaw_rates: np.ndarray
@@ -232,12 +234,12 @@ def stationary_comparison(dist: Path, out: Path, speeds=(1.0, 2.0, 3.0, 4.0, 5.0
     out.mkdir(parents=True, exist_ok=True)
     base = load("speed-hold")
     rows = []
-    results = run_scenarios([replace(base, speed=speed) for speed in speeds], _ssp(dist, base),
-                            stop_time=stop_time, step=step)
-    for speed, result in zip(speeds, results):
-        u = float(result.column("chassis.u")[-1])
-        turn = steady_turn(u, 1.5)
-        rows.append((speed, float(result.column("chassis.r")[-1]), turn.yaw_rate, turn_radius(result), turn.radius))
+    scenarios = [replace(base, speed=speed) for speed in speeds]
+    results = run_scenarios(scenarios, _ssp(dist, base), stop_time=stop_time, step=step)
+    for speed, result, scenario in zip(speeds, results, scenarios):
+        end = figures_of(result, scenario).settling  # the means over the settling window
+        turn = steady_turn(end.forward_speed, 1.5)
+        rows.append((speed, end.yaw_rate, turn.yaw_rate, end.radius, turn.radius))
     table = np.array(rows)
     critical = critical_speed(1.5)
     csv = _write_columns(out / "stationary.csv", {

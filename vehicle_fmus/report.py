@@ -3,7 +3,9 @@
 ``track-cosim report --out DIR`` runs :mod:`vehicle_fmus.manoeuvres` on the
 built systems and writes ``DIR/index.md`` and ``DIR/index.html`` with the
 figures, the data (CSV) beside them, and for each figure a paragraph that
-states the measured figures and how they compare with the report.
+states the measured figures and how they compare with the report.  "Settled",
+the drum-stop time and the radius (the CG path radius sqrt(u^2 + v^2)/|r|) are
+those of :mod:`vehicle_fmus.metrics`, as in a sweep's table.
 """
 
 from __future__ import annotations
@@ -13,20 +15,25 @@ from pathlib import Path
 
 import numpy as np
 
-from . import manoeuvres
+from . import manoeuvres, metrics
 from .stationary import steady_turn
+
+
+_WINDOW = metrics.SettleCriterion().window
 
 
 def _brake_steer_text(family) -> str:
     runs = family.runs
     stops = ", ".join(f"{r.drum_stop_time:.2f} s ({r.label})" for r in runs)
     radii = [r.radius for r in runs]
+    settled = sum(r.settled for r in runs)
     return (f"Straight running at 4 m/s; at t = 0 the engine torque of the stationary full-brake turn "
             f"and k_b times its stationary brake torque M_bs are applied to the inner (left) brake, both "
-            f"from the stationary solver.  The drum stops at {stops}: the stop comes earlier as k_b "
+            f"from the stationary solver.  The drum stops (is held by its brake) at {stops}: the stop comes earlier as k_b "
             f"rises, as in Gerbert and Olsson's family (report Fig. 6.1) and Thuvesen's reproduction "
             f"(Fig. 6.2).  Once the drum is held the belt speeds lock at the Cletrac ratio 1.5 and every "
-            f"run ends on the same circle: radii {min(radii):.2f} to {max(radii):.2f} m (the stationary "
+            f"run ends on the same circle: CG path radii {min(radii):.2f} to {max(radii):.2f} m over the "
+            f"last {_WINDOW:g} s ({settled} of {len(runs)} runs settled; the stationary "
             f"turn at 4 m/s has {steady_turn(4.0, 1.5).radius:.2f} m).  The constant engine torque brings the speed back towards "
             f"4 m/s, the speed of the stationary turn it was taken from.")
 
@@ -35,7 +42,7 @@ def _speed_text(family) -> str:
     parts = []
     for run in family.runs:
         state = "settles" if run.settled else "does not settle"
-        parts.append(f"at {run.label} it {state} (yaw rate {run.yaw_rate:.3f} rad/s at the end)")
+        parts.append(f"at {run.label} it {state} (yaw rate {run.yaw_rate:.3f} rad/s over the last {_WINDOW:g} s)")
     return (f"The driver holds the start speed with the engine torque while the inner drum is held by "
             f"3000 N m, well above its stationary brake torque: {'; '.join(parts)}.  The report finds "
             f"the manoeuvre stable at 4 and 5 m/s and unstable at 6 m/s, which explains why Gerbert and "
@@ -61,11 +68,12 @@ def _step_text(study) -> str:
 def _stationary_text(comparison) -> str:
     yaw = np.max(np.abs(comparison.cosim_yaw_rates / comparison.solver_yaw_rates - 1.0))
     radius = np.max(np.abs(comparison.cosim_radii / comparison.solver_radii - 1.0))
-    return (f"The driver-held turn with the inner drum held, settled after 20 s, against the independent "
+    return (f"The driver-held turn with the inner drum held after 20 s (means over the last {_WINDOW:g} s; the "
+            f"solver at their forward speed), against the independent "
             f"stationary solver (Jakobsson's analysis: force and moment balance of the whole vehicle with "
             f"the same force law and suspension) at speeds "
             f"{', '.join(f'{v:g}' for v in comparison.speeds)} m/s: the yaw rates agree within "
-            f"{100 * yaw:.2f} % and the radii within {100 * radius:.2f} % (the small rest is the creep of "
+            f"{100 * yaw:.2f} % and the CG path radii within {100 * radius:.2f} % (the small rest is the creep of "
             f"the regularised brake).  The solver finds no stationary turn above "
             f"{comparison.critical_speed:.2f} m/s at U = 1.5.")
 
@@ -78,7 +86,8 @@ def _slope_text(family) -> str:
             "drifts down the slope, and neither turn settles on a circle.  The report describes this "
             "qualitative behaviour in section 6.5; its figures are lost from our copy of the text, so "
             "this is a qualitative comparison only.  "
-            + "; ".join(f"{r.label}: yaw rate {abs(r.yaw_rate):.3f} rad/s at the end" for r in family.runs) + ".")
+            + "; ".join(f"{r.label}: yaw rate {abs(r.yaw_rate):.3f} rad/s over the last {_WINDOW:g} s, "
+                   f"{'settled' if r.settled else 'not settled'}" for r in family.runs) + ".")
 
 
 def write_report(dist: Path, out: Path, quick: bool = False) -> Path:

@@ -47,18 +47,24 @@ the vehicle does when driven into the turn too fast.  The row says so:
 from.  With ``--above-critical skip`` the point is not simulated and is
 recorded with ``status = "no_stationary_turn"``.
 
-**Summary figures** of each point (one row of the table, SI units):
-``settled_yaw_rate`` [rad/s] and ``settled_speed`` [m/s] (means over the
-settling window), ``radius`` [m] (settled speed over settled yaw rate, the
-CG's circle), ``settled`` (see :class:`SettleCriterion`: over the last 2 s the
-yaw rate changes by less than 0.01 rad/s and the speed by less than
-0.05 m/s), ``yaw_rate_change``, ``speed_change`` (those changes),
+**Summary figures** of each point (one row of the table, SI units), all from
+:mod:`vehicle_fmus.metrics` -- the same definitions as the report's:
+``settled`` (:class:`vehicle_fmus.metrics.SettleCriterion`: over the last 2 s
+the yaw rate and the CG speed each change by at most 0.5 % of their mean plus
+1e-3 rad/s and 1e-2 m/s respectively; a run shorter than 2 s is not settled),
+``settle_time`` [s] (from when on it held to the end; empty if not settled),
+``yaw_rate_change``, ``speed_change`` (those changes over the last 2 s),
+``settled_yaw_rate`` [rad/s], ``settled_speed`` (CG speed),
+``settled_forward_speed``, ``settled_lateral_speed`` [m/s] (means over the
+last 2 s), ``cg_path_radius`` [m] (:func:`vehicle_fmus.metrics.cg_path_radius`
+of those means, sqrt(u^2 + v^2)/|r|: the CG's circle),
 ``max_lateral_acceleration`` [m/s^2] (largest ``|chassis.a_y|``),
-``drum_stop_time`` [s] (first time the left brake drum turns slower than the
-brake's regularisation speed ``transmission.omega_brake_s``, i.e. is held;
-empty if never), ``engine_torque``, ``brake_torque`` [N m] (brake-steer),
-``wall_time`` and ``cpu_time`` [s] (of the worker process: below the
-wall time when other processes compete for the cores), ``worker``.
+``drum_stop_time`` [s] (:func:`vehicle_fmus.metrics.drum_stop_time`: first
+time the left brake drum turns slower than the brake's regularisation speed
+``transmission.omega_brake_s`` of the point, i.e. is held; empty if never),
+``engine_torque``, ``brake_torque`` [N m] (brake-steer), ``wall_time`` and
+``cpu_time`` [s] (of the worker process: below the wall time when other
+processes compete for the cores), ``worker``.
 
 **Pictures** (after the sweep, from the table and the series):
 ``DIR/stability_map.png`` -- the first two grid parameters with more than one
@@ -90,9 +96,9 @@ from typing import Callable, Iterable
 
 import numpy as np
 
-from . import stationary
-from .cletrac import CletracParameters
+from . import metrics, stationary
 from .master import CosimulationError
+from .metrics import SettleCriterion
 from .scenario import Scenario, load, run_scenario
 
 DEFAULT_DIST = Path("dist")
@@ -284,50 +290,17 @@ def _brake_steer_inputs(scenario: Scenario, overrides: dict, policy: str) -> tup
 
 
 # ---- one point ---------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class SettleCriterion:
-    """When a run counts as settled (a stationary motion reached within the stop time).
-
-    Over the last ``window`` seconds of the run (the whole run if it is
-    shorter) the yaw rate ``chassis.r`` changes by less than ``yaw_rate_tol``
-    and the speed ``chassis.speed`` by less than ``speed_tol`` (max - min),
-    and every value is finite.  The defaults, 2 s, 0.01 rad/s and 0.05 m/s,
-    accept the reference brake-steer turn after about 6 s and refuse a
-    vehicle that still accelerates (a brake too weak to hold its drum) or
-    oscillates about a turn (above the critical speed).
-    """
-
-    window: float = 2.0
-    yaw_rate_tol: float = 0.01
-    speed_tol: float = 0.05
-
-    def summary(self, time: np.ndarray, yaw_rate: np.ndarray, speed: np.ndarray) -> dict[str, object]:
-        """settled, the changes over the window and the settled yaw rate, speed and radius."""
-        last = time >= time[-1] - self.window - 1e-9
-        r, u = yaw_rate[last], speed[last]
-        finite = bool(np.all(np.isfinite(r)) and np.all(np.isfinite(u)))
-        dr = float(np.ptp(r)) if finite else math.nan
-        du = float(np.ptp(u)) if finite else math.nan
-        r_mean, u_mean = float(np.mean(r)), float(np.mean(u))
-        radius = u_mean / r_mean if finite and abs(r_mean) > 1e-9 else math.nan
-        return {"settled": bool(finite and dr < self.yaw_rate_tol and du < self.speed_tol),
-                "yaw_rate_change": dr, "speed_change": du, "settled_yaw_rate": r_mean,
-                "settled_speed": u_mean, "radius": radius}
-
-
 def summarise(columns: list[str], rows: np.ndarray, criterion: SettleCriterion,
-              omega_brake_s: float) -> dict[str, object]:
-    """The summary figures of one run (see the module docstring) from its record."""
-    def column(name):
-        return rows[:, columns.index(name)]
-
-    time = column("time")
-    figures = criterion.summary(time, column("chassis.r"), column("chassis.speed"))
-    figures["max_lateral_acceleration"] = float(np.max(np.abs(column("chassis.a_y"))))
-    drum = np.abs(column("transmission.omega_brake_left"))
-    held = np.flatnonzero(drum <= omega_brake_s)
-    figures["drum_stop_time"] = float(time[held[0]]) if len(held) else math.nan
-    return figures
+              parameters: dict | None = None) -> dict[str, object]:
+    """The summary figures of one run (see the module docstring) from its record, by
+    :func:`vehicle_fmus.metrics.run_figures`; ``parameters`` are the run's ``instance.variable`` values."""
+    figures = metrics.run_figures(lambda name: rows[:, columns.index(name)], columns, parameters, criterion)
+    s = figures.settling
+    return {"settled": s.settled, "settle_time": s.settle_time, "yaw_rate_change": s.yaw_rate_change,
+            "speed_change": s.speed_change, "settled_yaw_rate": s.yaw_rate, "settled_speed": s.speed,
+            "settled_forward_speed": s.forward_speed, "settled_lateral_speed": s.lateral_speed,
+            "cg_path_radius": s.radius, "max_lateral_acceleration": figures.max_lateral_acceleration,
+            "drum_stop_time": figures.drum_stop_time}
 
 
 _STEP_DERIVATIVE = re.compile(r"^[^.]+\.d\w+_d\w+$")  # dF_L_dv_x, domega_drive_dtau_drive, ...
@@ -364,8 +337,6 @@ def run_point(scenario: Scenario, point: dict[str, float], ssp: str, policy: str
             point_scenario = replace(point_scenario, brake_steer={}, inputs={
                 **{k: v for k, v in signals.items() if k not in swept}, **point_scenario.inputs})
         parameters = {**point_scenario.parameters, **overrides}
-        omega_brake_s = float(parameters.get("transmission.omega_brake_s",
-                                             CletracParameters().omega_brake_s))
         try:
             result = run_scenario(point_scenario, Path(ssp), overrides=overrides)
         except CosimulationError as failure:
@@ -373,7 +344,7 @@ def run_point(scenario: Scenario, point: dict[str, float], ssp: str, policy: str
                 series = _series(failure.result)
             raise
         series = _series(result)
-        record.update(summarise(result.columns, result.rows, criterion, omega_brake_s))
+        record.update(summarise(result.columns, result.rows, criterion, parameters))
     except Exception as failure:  # noqa: BLE001 -- every failure of a point is data, not a crash
         record.update(status="failed", error=f"{type(failure).__name__}: {failure}")
     finally:

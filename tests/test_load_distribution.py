@@ -2,8 +2,11 @@
 
 import math
 import random
+from fractions import Fraction
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from track_fmu.load_distribution import contact_positions, load_centre, wheel_loads
 
@@ -104,3 +107,184 @@ def test_loads_change_continuously_as_wheels_lift_off(unloading):
         if previous is not None:
             assert max(abs(a - b) for a, b in zip(loads, previous)) < 0.01 * G
         previous = loads
+
+
+# Lift-off as a linear refit (section 3.1.1 with eqs. 3.1-3.2).  The expected loads come from the
+# definition, in exact rational arithmetic: over the wheels in contact the loads are
+# G_q = a + b x_q - d_q (d_1 = d_n = dG while wheel 1, n is in contact, else 0) with
+# sum G_q = G and sum G_q x_q = G x_G; a lifted wheel has a + b x_q <= d_q.
+
+
+def exact_positions(n):
+    """x_q = L/2 - (q-1) L/(n-1) as exact fractions of L = 2.67 m."""
+    length = Fraction("2.67")
+    return [length / 2 - q * length / (n - 1) for q in range(n)]
+
+
+def unloading_at(q, n, unloading):
+    """d_q: eq. 3.2's dG at the leading and the trailing road wheel only."""
+    return unloading if q in (0, n - 1) else Fraction(0)
+
+
+def refit(n, contact, total, moment, unloading):
+    """(a, b) of the profile a + b x over the wheels ``contact``: the 2x2 normal equations solved.
+
+    sum_c (a + b x_q - d_q) = G and sum_c (a + b x_q - d_q) x_q = M, by Cramer's rule.
+    """
+    x = exact_positions(n)
+    m = len(contact)
+    sx = sum(x[q] for q in contact)
+    sxx = sum(x[q] ** 2 for q in contact)
+    rhs_0 = total + sum(unloading_at(q, n, unloading) for q in contact)
+    rhs_1 = moment + sum(unloading_at(q, n, unloading) * x[q] for q in contact)
+    det = m * sxx - sx * sx
+    return (rhs_0 * sxx - sx * rhs_1) / det, (m * rhs_1 - sx * rhs_0) / det
+
+
+def refit_loads(n, lifted, total, moment, unloading):
+    """The loads of the refit with the wheels ``lifted`` (0-based) off the ground, exact.
+
+    Also checks that this lifted set is the definition's: every wheel in contact
+    carries a load >= 0 and every lifted one would not (a + b x_q <= d_q).
+    """
+    total, moment, unloading = Fraction(total), Fraction(moment), Fraction(unloading)
+    contact = [q for q in range(n) if q not in lifted]
+    a, b = refit(n, contact, total, moment, unloading)
+    x = exact_positions(n)
+    loads = [a + b * x[q] - unloading_at(q, n, unloading) if q in contact else Fraction(0) for q in range(n)]
+    assert min(loads) >= 0, "a wheel in contact would pull"
+    assert all(a + b * x[q] <= unloading_at(q, n, unloading) for q in lifted), "a lifted wheel would carry load"
+    assert sum(loads) == total and sum(g * xq for g, xq in zip(loads, x)) == moment
+    return [float(g) for g in loads]
+
+
+def test_the_refit_of_two_lifted_wheels_is_linear_over_the_other_three():
+    """n = 5, x_G = -0.9 m: wheels 1 and 2 lift; 3-5 carry a straight line, G = 1, moment -0.9."""
+    expected = refit_loads(5, {0, 1}, 1.0, -0.9, 0.0)
+    assert [round(g, 5) for g in expected] == [0.0, 0.0, 0.15918, 0.33333, 0.50749]
+    loads = wheel_loads(contact_positions(2.67, 5), 1.0, -0.9)
+    assert loads == pytest.approx(expected, rel=0, abs=1e-12)
+    assert loads[2] - 2 * loads[3] + loads[4] == pytest.approx(0.0, abs=1e-12)  # equal steps
+
+
+# (n, x_G / m, dG / G, lifted wheels, 1 = front)
+REFIT_CASES = [
+    (5, -0.8, 0.0, {1}),
+    (5, -0.9, 0.0, {1, 2}),
+    (5, 0.9, 0.0, {4, 5}),
+    (7, -0.8, 0.0, {1, 2}),
+    (7, -1.0, 0.0, {1, 2, 3}),
+    (20, 0.9, 0.0, set(range(12, 21))),
+    # with tension: wheel 1 or n lifts by its unloading; the unloading is not handed on
+    (5, -0.6, 0.05, {1}),
+    (5, -0.9, 0.05, {1, 2}),
+    (5, 0.3, 0.3, {5}),
+    (5, 0.9, 0.4, {4, 5}),
+    (5, 0.1, 0.35, {5}),  # the load leans forward and the rear wheel lifts
+    (5, 0.0, 0.4, {1, 5}),  # tension alone lifts both end wheels: three equal loads
+    (7, -1.0, 0.2, {1, 2, 3, 4}),
+    (7, -1.2, 2.5, {1, 2, 3, 4, 5}),  # dG > G is no real track: the run is found all the same
+]
+
+
+@pytest.mark.parametrize("n,x_load,unloading,lifted", REFIT_CASES)
+@pytest.mark.parametrize("total", [1.0, 58860.0])
+def test_lift_off_is_the_linear_refit_over_the_wheels_in_contact(n, x_load, unloading, lifted, total):
+    moment, dG = total * x_load, total * unloading
+    expected = refit_loads(n, {q - 1 for q in lifted}, total, moment, dG)
+    loads = wheel_loads(contact_positions(2.67, n), total, moment, dG)
+    assert loads == pytest.approx(expected, rel=0, abs=1e-12 * total)
+    assert [q + 1 for q in range(n) if loads[q] == 0.0] == sorted(lifted)
+
+
+def test_tension_alone_can_lift_both_end_wheels():
+    """Equal loads G/3 over wheels 2-4 once tension lifts wheels 1 and 5 (x_G = 0, dG = 0.4 G)."""
+    assert wheel_loads(contact_positions(2.67, 5), 3.0, 0.0, 1.2) == pytest.approx(
+        [0.0, 1.0, 1.0, 1.0, 0.0], rel=0, abs=1e-12)
+
+
+@pytest.mark.parametrize("unloading", [0.0, 0.1 * G, 2.0 * G])
+@pytest.mark.parametrize("n", [2, 5, 9])
+def test_a_load_centre_beyond_the_wheels_puts_the_whole_load_on_the_end_wheel(n, unloading):
+    """No non-negative load has a moment beyond G x_1: all of G on wheel 1 (n), x_G reported there."""
+    x = contact_positions(L, n)
+    for beyond in (1.0 + 1e-9, 1.5, 10.0):
+        front = wheel_loads(x, G, G * x[0] * beyond, unloading)
+        rear = wheel_loads(x, G, G * x[-1] * beyond, unloading)
+        assert front == [G] + [0.0] * (n - 1) and rear == [0.0] * (n - 1) + [G]
+        assert load_centre(x, front) == pytest.approx(x[0], rel=1e-15)
+        assert load_centre(x, rear) == pytest.approx(x[-1], rel=1e-15)
+    # ... and the refit reaches it continuously: the last two wheels hold G by the lever rule
+    inside = wheel_loads(x, G, G * (x[0] - 1e-6), unloading)
+    assert inside[0] == pytest.approx(G * (1 - 1e-6 / (x[0] - x[1])), rel=1e-9)
+    assert sum(inside[2:]) == 0.0
+
+
+def test_at_the_eq_3_1_validity_limit_the_front_wheel_just_reaches_zero():
+    """C_G = 1 + (n+1)/(3(n-1)) exactly (eq. A.15, load rearward): the full profile and the refit meet."""
+    n = 5
+    x_limit = -(n + 1) / (3.0 * (n - 1)) * L / 2.0
+    loads = wheel_loads(contact_positions(L, n), G, G * x_limit)
+    expected = [k * G for k in report_load_factors(1.0 - 2.0 * x_limit / L, n)]
+    assert loads == pytest.approx(expected, rel=0, abs=1e-12 * G)
+    assert abs(loads[0]) <= 1e-12 * G
+
+
+def reference_loads(x, total, moment, unloading):
+    """The definition solved by brute force: every run of wheels, the one that is consistent.
+
+    Floats here (the hypothesis cases are floats); runs are tried in no particular order.
+    The loads are unique, but where a wheel carries exactly 0 two runs give them.
+    """
+    n = len(x)
+    found = []
+    for first in range(n):
+        for last in range(first + 1, n):
+            contact = range(first, last + 1)
+            d = [unloading if q in (0, n - 1) else 0.0 for q in range(n)]
+            m, sx = len(contact), math.fsum(x[q] for q in contact)
+            sxx = math.fsum(x[q] ** 2 for q in contact)
+            rhs_0 = total + math.fsum(d[q] for q in contact)
+            rhs_1 = moment + math.fsum(d[q] * x[q] for q in contact)
+            det = m * sxx - sx * sx
+            a, b = (rhs_0 * sxx - sx * rhs_1) / det, (m * rhs_1 - sx * rhs_0) / det
+            slack = 1e-13 * (total + 2 * unloading)
+            if all(a + b * x[q] - d[q] >= -slack for q in contact) and all(
+                    a + b * x[q] - d[q] <= slack for q in range(n) if q not in contact):
+                found.append([a + b * x[q] - d[q] if q in contact else 0.0 for q in range(n)])
+    return found
+
+
+@settings(max_examples=600, deadline=None, derandomize=True, database=None)
+@given(n=st.integers(2, 20), centre=st.floats(-0.6, 0.6), tension=st.floats(0.0, 1.0),
+       total=st.floats(1.0, 1e6), with_tension=st.booleans())
+def test_lift_off_properties(n, centre, tension, total, with_tension):
+    """Non-negative, sum G, moment G x_G, linear over the run in contact, lifted wheels consistent."""
+    x = contact_positions(L, n)
+    x_load = centre * L
+    unloading = tension * total if with_tension else 0.0
+    loads = wheel_loads(x, total, total * x_load, unloading)
+    tol = 1e-12 * total
+    assert min(loads) >= 0.0
+    assert math.fsum(loads) == pytest.approx(total, rel=1e-12)
+    contact = [q for q in range(n) if loads[q] > 0.0]
+    assert contact == list(range(contact[0], contact[-1] + 1))
+    if not x[-1] < x_load < x[0]:
+        assert len(contact) == 1 and loads[contact[0]] == total
+        assert contact[0] == (0 if x_load >= x[0] else n - 1)
+        return
+    assert math.fsum(g * xq for g, xq in zip(loads, x)) == pytest.approx(total * x_load, rel=0, abs=tol * L)
+    # the profile p = G_q + d_q over the wheels in contact is a straight line ...
+    d = [unloading if q in (0, n - 1) else 0.0 for q in range(n)]
+    p = {q: loads[q] + d[q] for q in contact}
+    first, last = contact[0], contact[-1]
+    slope = (p[first] - p[last]) / (x[first] - x[last]) if last > first else 0.0
+    line = [p[first] + slope * (x[q] - x[first]) for q in range(n)]
+    assert all(abs(p[q] - line[q]) <= tol for q in contact)
+    # ... below d_q where the wheels are lifted (a lifted wheel would not carry load)
+    assert all(line[q] - d[q] <= tol for q in range(n) if q not in contact)
+    # and the brute-force solution of the definition is this one
+    references = reference_loads(x, total, total * x_load, unloading)
+    assert references
+    for reference in references:
+        assert loads == pytest.approx(reference, rel=0, abs=tol)

@@ -15,25 +15,66 @@ least-squares line through the wheel positions, the same profile is
 that form also holds for any subset of wheels, which is what the lift-off
 refit needs.
 
-Track tension (eq. 3.2) unloads the leading and trailing wheel by
+Track tension (eq. 3.2) unloads the leading and trailing road wheel by
 ``dG = |F_L| sin(alpha)``.  To keep total load and its position, the linear
-profile is made steeper: it carries ``G + 2 dG`` with the same moment, and
-``dG`` is then taken off both end wheels.
+profile ``p`` is made steeper (the report's "steeper shape of the linear
+profile"): it carries ``G + 2 dG`` with the moment ``G x_G + dG (x_1 + x_n)``,
+and ``dG`` is then taken off wheels 1 and n, which leaves ``sum G_q = G`` and
+``sum G_q x_q = G x_G``.
 
-A wheel whose load would come out negative lifts off: it carries nothing and
-the profile is refitted over the wheels still in contact (an active-set
-iteration).  The end wheels that the tension unloads are the outermost wheels
-still in contact; the part of the unloading a lifted wheel could not take
-passes to the next wheel, which keeps the loads continuous (a jump there would
-leave the stationary solver without a root).  When the load centre lies beyond the outermost wheel in
-contact, the whole load ends on that wheel and the load really sits there (see
-:func:`load_centre`).
+Lift-off (section 3.1.1: "the road wheel could be totally unloaded and
+thereby lift off the ground").  A wheel whose load would come out negative
+carries nothing, and a new linear profile over the wheels still in contact
+carries the same resultant ``G`` and the same moment ``G x_G``; this is
+repeated until no load is negative.  A lifted wheel's negative load is not
+passed on to its neighbour: the loads in contact are linear in ``x_q``.
+
+Tension and lift-off together.  The unloading ``dG`` of eq. 3.2 belongs to
+the leading and the trailing road wheel, q = 1 and q = n, where the free track
+span meets the ground; it is taken off that wheel only while the wheel is in
+contact, and it is not handed on to the next wheel when the end wheel lifts.
+A lifted end wheel has been unloaded completely: the track has risen off it,
+the span now reaches the ground at the next wheel at an angle that starts from
+zero when the end wheel lifts, and the project, which does not model the track
+geometry, takes that angle as zero.  So the loads are
+
+    G_q = max(0, p(x_q) - d_q),   d_1 = d_n = dG, d_q = 0 otherwise,
+
+with one linear ``p`` fixed by ``sum G_q = G`` and ``sum G_q x_q = G x_G``:
+the wheels in contact carry ``p`` (less ``dG`` at wheel 1 or n if it is among
+them), and each lifted wheel has ``p(x_q) <= d_q``.  Without tension this is
+the plain refit.  The loads are the gradient of the strictly convex
+``sum_q max(0, p(x_q) - d_q)^2 / 2`` over the two coefficients of ``p``, so
+they are unique and continuous in ``G``, ``x_G`` and ``dG``: a wheel lifts off
+and touches down without a jump, which the tension iteration of
+:mod:`track_fmu.track` and the stationary solver need for their roots.
+(Handing ``dG`` on to the new end wheel would make the loads jump where a
+wheel lifts: the profile carries ``G + dG`` over the remaining wheels before
+and ``G + 2 dG`` after.)
+
+Since ``p`` is linear and only the end wheels are lowered, the wheels in
+contact form one run ``first..last``: with ``p`` rising forward it is
+``1..k`` or ``2..k`` (wheel 1 can be lifted by the tension alone), and
+mirrored.  :func:`wheel_loads` tries the whole set first (no lift-off, the
+common case), then these runs, and takes the one whose loads are
+non-negative and whose lifted wheels satisfy ``p(x_q) <= d_q``; a greedy
+"drop the most negative end" refit is not enough under tension, since it can
+drop the tension-unloaded front wheel where the rear wheels must lift.
+
+When the load centre lies outside the wheels, ``x_G > x_1`` or ``x_G < x_n``,
+no non-negative load has the moment ``G x_G``: the whole load goes to the
+outermost wheel on that side, the resultant stays ``G``, its moment becomes
+``G x_1`` (or ``G x_n``), and :func:`load_centre` reports where the load
+really sits.
 
 Plain Python floats throughout: for n = 2..20 they are several times faster
 than numpy, whose per-call overhead dominates at these sizes.
 """
 
 from __future__ import annotations
+
+_LIFT_TOLERANCE = 1e-13
+"""Relative slack (of the profile's total) on ``p(x_q) <= d_q`` at a lifted wheel, for rounding."""
 
 
 def contact_positions(length: float, n_wheels: int) -> tuple[float, ...]:
@@ -57,51 +98,122 @@ def wheel_loads(
 
     ``positions`` are evenly spaced, front to rear, as :func:`contact_positions`
     gives them.  ``end_unloading`` is ``dG = |F_L| sin(alpha)`` of eq. 3.2,
-    taken off the two outermost wheels in contact.  The loads are never
-    negative; they sum to ``G`` and, while the load centre lies within the
-    wheels in contact, their moment about C is ``M_pitch``.  ``G <= 0`` means
-    the track is off the ground: every load is zero.
-
-    A linear profile has its smallest value at one end, and the unloading only
-    lowers the ends, so the wheels in contact always form one run
-    ``first..last``: each refit drops the more negative end wheel.  The part of
-    an end's unloading that the dropped wheel could not take passes to the new
-    end wheel, so the loads change continuously as a wheel lifts off.
+    taken off wheel 1 and wheel n while they are in contact (module
+    docstring).  The loads are never negative; they sum to ``G``; while the
+    load centre lies within the wheels, their moment about C is ``M_pitch`` and
+    they are linear over the wheels in contact apart from ``dG`` at wheels 1
+    and n.  Beyond the front (rear) wheel the whole load is on it.  ``G <= 0``
+    means the track is off the ground: every load is zero.
     """
     n = len(positions)
     loads = [0.0] * n
     if not total_load > 0.0:
         return loads
-    pitch = positions[0] - positions[1]
-    first, last = 0, n - 1
-    front = rear = end_unloading  # unloading of the current first and last wheel
-    while first < last:
-        count = last - first + 1
-        x_first, x_last = positions[first], positions[last]
-        mean = 0.5 * (x_first + x_last)
-        spread = pitch * pitch * count * (count * count - 1) / 12.0  # sum (x_q - mean)^2
-        # The profile carries G plus both unloadings; taking them off the end
-        # wheels must leave the moment at M_pitch, so the profile's moment includes them.
-        carried = total_load + front + rear
-        moment = pitch_moment + front * x_first + rear * x_last
-        mean_load = carried / count
-        slope = (moment - carried * mean) / spread
-        load_first = mean_load + slope * (x_first - mean) - front
-        load_last = mean_load + slope * (x_last - mean) - rear
-        if load_first >= 0.0 and load_last >= 0.0:
-            for q in range(first + 1, last):
-                loads[q] = mean_load + slope * (positions[q] - mean)
-            loads[first] = load_first
-            loads[last] = load_last
-            return loads
-        if load_first < load_last:
-            first += 1
-            front = -load_first  # what the lifted wheel could not take
-        else:
-            last -= 1
-            rear = -load_last
-    loads[first] = total_load
+    if pitch_moment >= total_load * positions[0]:
+        loads[0] = total_load
+        return loads
+    if pitch_moment <= total_load * positions[n - 1]:
+        loads[n - 1] = total_load
+        return loads
+    # First exactly, then with a rounding slack on the loads in contact (clipped at 0), so that
+    # where a wheel lifts a load of -1e-17 N cannot leave every run refused.
+    slack = _LIFT_TOLERANCE * (total_load + 2.0 * end_unloading)
+    for tolerance in (0.0, slack):
+        if _fill(loads, positions, total_load, pitch_moment, end_unloading, 0, n - 1, tolerance, slack):
+            return loads  # every wheel in contact: the common case
+        # Lift-off: try the side the load leans to first (only a matter of speed).
+        for side in range(2):
+            if (side == 0) == (pitch_moment >= 0.0):
+                if _front_runs(loads, positions, total_load, pitch_moment, end_unloading, tolerance, slack):
+                    return loads
+            elif _rear_runs(loads, positions, total_load, pitch_moment, end_unloading, tolerance, slack):
+                return loads
+    # Not reached (the solution exists and is unique): the lever rule between the two wheels
+    # that bracket x_G still gives non-negative loads with the resultant and the moment.
+    q = 0
+    while q < n - 2 and pitch_moment < total_load * positions[q + 1]:
+        q += 1
+    share = (pitch_moment - total_load * positions[q + 1]) / (positions[q] - positions[q + 1])
+    loads[q] = share
+    loads[q + 1] = total_load - share
     return loads
+
+
+def _front_runs(loads: list[float], positions: tuple[float, ...], total_load: float, pitch_moment: float,
+                end_unloading: float, tolerance: float, slack: float) -> bool:
+    """Runs that keep the front, 1..k and 2..k, for p rising forward: the longest first."""
+    for last in range(len(positions) - 2, 0, -1):
+        for first in range(2):
+            if first < last and _fill(loads, positions, total_load, pitch_moment, end_unloading,
+                                      first, last, tolerance, slack):
+                return True
+    return False
+
+
+def _rear_runs(loads: list[float], positions: tuple[float, ...], total_load: float, pitch_moment: float,
+               end_unloading: float, tolerance: float, slack: float) -> bool:
+    """Runs that keep the rear, k..n and k..n-1, for p falling forward: the longest first."""
+    n = len(positions)
+    for first in range(1, n - 1):
+        for last in range(n - 1, n - 3, -1):
+            if first < last and _fill(loads, positions, total_load, pitch_moment, end_unloading,
+                                      first, last, tolerance, slack):
+                return True
+    return False
+
+
+def _fill(loads: list[float], positions: tuple[float, ...], total_load: float, pitch_moment: float,
+          end_unloading: float, first: int, last: int, tolerance: float, slack: float) -> bool:
+    """Try the wheels ``first..last`` in contact: write their loads and say True if that is the solution.
+
+    The profile ``p`` over the run carries ``G`` plus the unloading of wheel 1
+    or n where the run holds it, with the moment that leaves ``G x_G`` once
+    the unloading is taken off (eq. 3.2).  It is the solution if the run's
+    loads are non-negative (their smallest are at the run's ends: ``p`` is
+    linear and only the end wheels are lowered) and no lifted wheel would
+    carry load, ``p(x_q) <= d_q`` up to ``slack``: between the run and wheel 1
+    (n), ``p`` is linear, so the wheel next to the run, wheel 2 (n-1) and
+    wheel 1 (n) itself bound it.  ``tolerance`` lets end loads down to
+    ``-tolerance`` pass, clipped to 0.
+    """
+    n = len(positions)
+    pitch = positions[0] - positions[1]
+    front = end_unloading if first == 0 else 0.0
+    rear = end_unloading if last == n - 1 else 0.0
+    count = last - first + 1
+    x_first = positions[first]
+    x_last = positions[last]
+    mean = 0.5 * (x_first + x_last)
+    spread = pitch * pitch * count * (count * count - 1) / 12.0  # sum (x_q - mean)^2 over the run
+    carried = total_load + front + rear
+    moment = pitch_moment + front * x_first + rear * x_last
+    mean_load = carried / count
+    slope = (moment - carried * mean) / spread
+    load_first = mean_load + slope * (x_first - mean) - front
+    load_last = mean_load + slope * (x_last - mean) - rear
+    if load_first < -tolerance or load_last < -tolerance:
+        return False
+    if first > 0:
+        if mean_load + slope * (positions[0] - mean) - end_unloading > slack:
+            return False
+        if first > 1 and mean_load + slope * (positions[first - 1] - mean) > slack:
+            return False
+        if first > 1 and mean_load + slope * (positions[1] - mean) > slack:
+            return False
+    if last < n - 1:
+        if mean_load + slope * (positions[n - 1] - mean) - end_unloading > slack:
+            return False
+        if last < n - 2 and mean_load + slope * (positions[last + 1] - mean) > slack:
+            return False
+        if last < n - 2 and mean_load + slope * (positions[n - 2] - mean) > slack:
+            return False
+    for q in range(n):
+        loads[q] = 0.0
+    for q in range(first + 1, last):
+        loads[q] = mean_load + slope * (positions[q] - mean)
+    loads[first] = max(load_first, 0.0)
+    loads[last] = max(load_last, 0.0)
+    return True
 
 
 def load_centre(positions: tuple[float, ...], loads: list[float]) -> float:

@@ -7,8 +7,10 @@ normal load and its belt speed.  It is the one implementation of the force law:
 the TrackModule FMU, the drive integrator, the stationary solver and the tests
 all call it.
 
-Track tension couples the two halves: the end wheels are unloaded by
-``dG = |F_L| sin(alpha)`` (eq. 3.2) while F_L depends on the wheel loads.  The
+Track tension couples the two halves: the leading and trailing road wheels
+are unloaded by ``dG = |F_L| sin(alpha)`` (eq. 3.2; while they are in
+contact, :mod:`track_fmu.load_distribution`) while F_L depends on the wheel
+loads.  The loads are continuous in dG, also where a wheel lifts off.  The
 pair is solved consistently by a secant iteration on dG (it converges in a few
 evaluations for the small alpha of real tracks; the plain fixed point
 contracts with factor about ``2 mu_L sin(alpha)``).
@@ -109,7 +111,7 @@ class TrackResponse(NamedTuple):
     n_contact: int
     """Road wheels carrying load."""
     end_unloading: float
-    """dG = |F_L| sin(alpha) taken off each end wheel in contact [N] (eq. 3.2)."""
+    """dG = |F_L| sin(alpha) taken off wheel 1 and wheel n while they are in contact [N] (eq. 3.2)."""
 
 
 class Track:

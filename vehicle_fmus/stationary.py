@@ -24,7 +24,7 @@ At a fixed speed the stationary turns form one curve through the unknowns,
 whatever the ratio: :func:`stationary_curve` follows it by pseudo-arclength
 continuation from straight running (r -> 0) over the whole range of yaw
 rates (up to ``mu_T g / u``) and side slips.  U along it is not monotone: it
-has a low-slip hump and, from about 4.5 m/s on (reference vehicle), a second,
+has a low-slip hump and, from about 4.1 m/s on (reference vehicle), a second,
 large-side-slip hump (at 5.5 m/s: r about 0.96 rad/s, v about -1.3 m/s), so a
 ratio can have several turns.  :func:`steady_turns` finds every one (each
 crossing of U along the curve, bracketed and refined), labelled ``low-slip``
@@ -82,8 +82,8 @@ class SteadyTurn:
     deflection: tuple[float, float, float] = (0.0, 0.0, 0.0)
     """Static suspension deflection (heave [m], roll [rad], pitch [rad])."""
     branch: str = ""
-    """``"low-slip"`` or ``"large-slip"`` (the hump of U along the curve of turns it lies on,
-    see :func:`steady_turns`); empty where the turn was not found on that curve (radius entry)."""
+    """``"low-slip"`` (on the curve of turns from straight running up to the first maximum of U) or
+    ``"large-slip"`` (beyond it), see :func:`steady_turns`; empty for the radius entry."""
     index: int = 0
     """Place among the turns at this speed and ratio, 1 = least side slip (0: not numbered)."""
 
@@ -359,11 +359,13 @@ def steady_turns(speed: float, ratio: float, chassis_parameters: ChassisParamete
     side slips; the turns at ``ratio`` are the points of it where
     ``U = ratio``, each bracketed on the curve and refined on the balance at
     that exact ratio (residuals below 1e-9 of the weight).  U along the curve
-    has one hump at low speeds and two from about 4.5 m/s on (reference
-    vehicle): a low-slip hump and a large-side-slip hump, apart at a local
-    minimum of U.  Each turn is labelled with its hump (:attr:`SteadyTurn.branch`:
-    ``"low-slip"`` before the first such minimum, ``"large-slip"`` after it)
-    and numbered in order of side slip (:attr:`SteadyTurn.index`, 1 = least).
+    has one hump at low speeds and two from about 4.1 m/s on (reference
+    vehicle).  Each turn is labelled (:attr:`SteadyTurn.branch`) ``"low-slip"``
+    on the branch from straight running up to the first maximum of U along
+    the curve (where the inner belt stands, if it comes first) and
+    ``"large-slip"`` beyond it, and numbered in order of side slip
+    (:attr:`SteadyTurn.index`, 1 = least).  Along the curve stable and
+    unstable turns alternate (:func:`stability`).
     An empty list: no stationary turn exists (above the critical speed).
     ``first_only`` stops at the first turn (the least side slip).
     """

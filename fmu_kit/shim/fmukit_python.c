@@ -378,13 +378,22 @@ static int utf8_to_wide(const char *text, wchar_t *wide, size_t size)
     return 1;
 }
 
-/* Sets an `int` configuration variable of libpython, if it has it. */
-static void set_flag(void *lib, const char *name, int value)
-{
-    int *flag = (int *)dlsym(lib, name);
-    if (flag != NULL)
-        *flag = value;
-}
+/* The isolated configuration (see the top comment), once for both APIs: the
+   global configuration variable and its value, the PEP 741 key and its. */
+static const struct {
+    const char *flag;
+    int flag_value;
+    const char *key;
+    int key_value;
+} ISOLATION[] = {
+    {"Py_IsolatedFlag", 1, "isolated", 1},
+    {"Py_IgnoreEnvironmentFlag", 1, "use_environment", 0},
+    {"Py_NoUserSiteDirectory", 1, "user_site_directory", 0},
+    {"Py_NoSiteFlag", 1, "site_import", 0},
+    {"Py_DontWriteBytecodeFlag", 1, "write_bytecode", 0},
+    {"Py_UTF8Mode", 1, "utf8_mode", 1},
+};
+#define N_ISOLATION (sizeof ISOLATION / sizeof ISOLATION[0])
 
 /* Initialises the interpreter of `lib` isolated (see the top comment) with
    `rt`'s program and home (NULL: its own), then releases the GIL. */
@@ -398,6 +407,7 @@ static int initialize(void *lib, const Runtime *rt, char *message, size_t size)
     void (*set_program_name)(const wchar_t *);
     void (*set_python_home)(const wchar_t *);
     void *(*config_create)(void);
+    size_t i;
 
     *(void **)(&is_initialized) = dlsym(lib, "Py_IsInitialized");
     *(void **)(&initialize_ex) = dlsym(lib, "Py_InitializeEx");
@@ -416,12 +426,11 @@ static int initialize(void *lib, const Runtime *rt, char *message, size_t size)
     }
 
     if (dlsym(lib, "Py_IsolatedFlag") != NULL && initialize_ex != NULL) {
-        set_flag(lib, "Py_IsolatedFlag", 1);
-        set_flag(lib, "Py_IgnoreEnvironmentFlag", 1);
-        set_flag(lib, "Py_NoUserSiteDirectory", 1);
-        set_flag(lib, "Py_NoSiteFlag", 1);
-        set_flag(lib, "Py_DontWriteBytecodeFlag", 1);
-        set_flag(lib, "Py_UTF8Mode", 1);
+        for (i = 0; i < N_ISOLATION; i++) {
+            int *flag = (int *)dlsym(lib, ISOLATION[i].flag);
+            if (flag != NULL)
+                *flag = ISOLATION[i].flag_value;
+        }
         if (rt != NULL && set_program_name != NULL)
             set_program_name(program);
         if (rt != NULL && set_python_home != NULL)
@@ -443,13 +452,9 @@ static int initialize(void *lib, const Runtime *rt, char *message, size_t size)
             snprintf(message, size, "the Python library lacks the PyInitConfig functions");
             return 0;
         }
-        set_int(config, "isolated", 1);
-        set_int(config, "use_environment", 0);
-        set_int(config, "user_site_directory", 0);
-        set_int(config, "site_import", 0);
-        set_int(config, "write_bytecode", 0);
+        for (i = 0; i < N_ISOLATION; i++)
+            set_int(config, ISOLATION[i].key, ISOLATION[i].key_value);
         set_int(config, "install_signal_handlers", 0);
-        set_int(config, "utf8_mode", 1);
         if (rt != NULL) {
             set_str(config, "program_name", rt->executable);
             set_str(config, "home", rt->home);

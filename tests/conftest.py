@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import subprocess
 import sys
 from pathlib import Path
 
@@ -12,6 +13,7 @@ sys.path.insert(0, str(ROOT))
 
 import build  # noqa: E402  (the project's build.py)
 
+from fmu_kit import shim  # noqa: E402
 from fmu_kit.host import FmuFile  # noqa: E402
 
 
@@ -50,3 +52,19 @@ def instantiate():
     yield make
     for instance in created:
         instance.free()
+
+
+@pytest.fixture(scope="session")
+def compile_c_host(tmp_path_factory):
+    """``compile_c_host(source, *flags)``: a C host compiled warning-free with the machine's ``cc``.
+
+    The FMI headers come from the shim's folder; ``flags`` (include folders,
+    libraries) go after the source, then libdl.  Returns the executable.
+    """
+    def compile_host(source: Path, *flags: str) -> Path:
+        exe = tmp_path_factory.mktemp(source.stem) / source.stem
+        subprocess.run(["cc", "-O2", "-Wall", "-Wextra", "-Werror", f"-I{shim.SHIM_DIR}", str(source), "-o",
+                        str(exe), *flags, "-ldl"], check=True)
+        return exe
+
+    return compile_host

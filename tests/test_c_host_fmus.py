@@ -18,7 +18,6 @@ from pathlib import Path
 import pytest
 
 import build
-from fmu_kit import shim
 from fmu_kit.host import FmuFile
 from vehicle_fmus.crosscheck import EXPERIMENTS, experiment_for
 
@@ -27,12 +26,9 @@ STEPS = 5
 
 
 @pytest.fixture(scope="module")
-def fmu_host(tmp_path_factory) -> Path:
+def fmu_host(compile_c_host) -> Path:
     """The C host, compiled with the machine's compiler (``cc``) and nothing but libdl."""
-    exe = tmp_path_factory.mktemp("fmu_host") / "fmu_host"
-    subprocess.run(["cc", "-O2", "-Wall", "-Wextra", "-Werror", f"-I{shim.SHIM_DIR}", str(HOST_SOURCE),
-                    "-o", str(exe), "-ldl"], check=True)
-    return exe
+    return compile_c_host(HOST_SOURCE)
 
 
 def _run_in_c_host(fmu_host: Path, unzip_dir: Path, identifier: str, guid: str, step: float,

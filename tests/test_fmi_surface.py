@@ -24,7 +24,6 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE,
                        fmi2DoStepStatus, fmi2False, fmi2LastSuccessfulTime, fmi2PendingStatus, fmi2Terminated)
 from fmpy.logging import addLoggerProxy
 
-from fmu_kit import shim
 from fmu_kit.host import FMICallException, FmuFile
 
 HOST_SOURCE = Path(__file__).resolve().parent / "c_host_fmus" / "surface_host.c"
@@ -33,12 +32,9 @@ LOG = re.compile(r"\[log (\d) (\S*) (\S*)\] (.*)")
 
 
 @pytest.fixture(scope="module")
-def surface_host(tmp_path_factory) -> Path:
+def surface_host(compile_c_host) -> Path:
     """The C host, compiled with the machine's compiler (``cc``) and nothing but libdl."""
-    exe = tmp_path_factory.mktemp("surface_host") / "surface_host"
-    subprocess.run(["cc", "-O2", "-Wall", "-Wextra", "-Werror", f"-I{shim.SHIM_DIR}", str(HOST_SOURCE),
-                    "-o", str(exe), "-ldl"], check=True)
-    return exe
+    return compile_c_host(HOST_SOURCE)
 
 
 def run(surface_host: Path, fmu: FmuFile, scenario: str, *arguments, guid: str | None = None):

@@ -37,18 +37,11 @@ HOSTS = Path(__file__).resolve().parent / "c_host_fmus"
 STEPS = 5
 
 
-def _compile(source: Path, exe: Path, *libraries: str) -> Path:
-    subprocess.run(["cc", "-O2", "-Wall", "-Wextra", "-Werror", f"-I{shim.SHIM_DIR}", str(source), "-o", str(exe),
-                    "-ldl", *libraries], check=True)
-    return exe
-
-
 @pytest.fixture(scope="module")
-def hosts(tmp_path_factory) -> dict[str, Path]:
+def hosts(compile_c_host) -> dict[str, Path]:
     """The C hosts: ``fmu_host`` (one FMU, N steps) and ``threads_host`` (several FMUs at once)."""
-    folder = tmp_path_factory.mktemp("hosts")
-    return {"fmu": _compile(HOSTS / "fmu_host.c", folder / "fmu_host"),
-            "threads": _compile(HOSTS / "threads_host.c", folder / "threads_host", "-lpthread")}
+    return {"fmu": compile_c_host(HOSTS / "fmu_host.c"),
+            "threads": compile_c_host(HOSTS / "threads_host.c", "-lpthread")}
 
 
 @pytest.fixture(scope="module")
@@ -247,14 +240,11 @@ def test_two_fmus_instantiated_from_two_threads_in_fmpy(built_fmus):
     assert len(outputs) == 1 and "TrackModule" in outputs.pop()
 
 
-def test_host_that_started_python_itself_runs_the_fmu_in_its_interpreter(extracted, tmp_path):
+def test_host_that_started_python_itself_runs_the_fmu_in_its_interpreter(extracted, compile_c_host):
     """A C host embedding Python (started on its main thread) runs TrackModule from another thread in it."""
-    exe = tmp_path / "python_host"
     libdir = sysconfig.get_config_var("LIBDIR")
-    subprocess.run(["cc", "-O2", "-Wall", "-Wextra", "-Werror", f"-I{shim.SHIM_DIR}",
-                    f"-I{sysconfig.get_paths()['include']}", str(HOSTS / "python_host.c"), "-o", str(exe),
-                    f"-L{libdir}", f"-Wl,-rpath,{libdir}", f"-lpython{sysconfig.get_python_version()}", "-ldl",
-                    "-lpthread"], check=True)
+    exe = compile_c_host(HOSTS / "python_host.c", f"-I{sysconfig.get_paths()['include']}", f"-L{libdir}",
+                         f"-Wl,-rpath,{libdir}", f"-lpython{sysconfig.get_python_version()}", "-lpthread")
     folder, guid = extracted["TrackModule"]
     vr = _variables(folder)["F_L"].valueReference
     result = subprocess.run(["env", "-i", str(exe), str(folder), "TrackModule", guid, str(vr), sys.base_prefix],

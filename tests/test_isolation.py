@@ -70,7 +70,7 @@ def plain_fmu(tmp_path_factory) -> Path:
                 return True
     """))
     build = ("from pythonfmu import FmuBuilder; "
-             f"FmuBuilder.build_FMU('plainanswer.py', dest='out', project_files=['fmu_kit'])")
+             "FmuBuilder.build_FMU('plainanswer.py', dest='out', project_files=['fmu_kit'])")
     # run in src, so that the script's fmu_kit (not the project's) is the one importable
     done = subprocess.run([sys.executable, "-c", build], cwd=src, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-4000:]

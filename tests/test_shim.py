@@ -442,11 +442,8 @@ def test_fatal_instance_is_dead_but_freeing_it_is_safe(raiser_fmu, probe_file):
 
 
 @pytest.fixture(scope="session")
-def host_exe(tmp_path_factory) -> Path:
-    exe = tmp_path_factory.mktemp("host") / "host"
-    subprocess.run(["cc", "-O2", "-Wall", "-Wextra", "-Werror", f"-I{shim.SHIM_DIR}",
-                    str(HOST_DIR / "host.c"), "-o", str(exe), "-ldl"], check=True)
-    return exe
+def host_exe(compile_c_host) -> Path:
+    return compile_c_host(HOST_DIR / "host.c")
 
 
 def _run_host(host_exe: Path, fmu_dir: Path, guid: str) -> subprocess.CompletedProcess:

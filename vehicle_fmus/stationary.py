@@ -53,6 +53,7 @@ from track_fmu.track import Track, TrackParameters, TrackResponse
 
 from .chassis import Chassis, ChassisParameters, ChassisState
 from .cletrac import CletracParameters, StationaryTorques, stationary_torques
+from .metrics import cg_path_radius
 
 
 class NoStationaryTurn(ValueError):
@@ -70,7 +71,7 @@ class SteadyTurn:
     lateral_speed: float
     """v [m/s] (side-slip of the CG)."""
     radius: float
-    """Radius of the CG's circle, sqrt(u^2 + v^2)/r [m]."""
+    """The CG path radius, metrics.cg_path_radius: sqrt(u^2 + v^2)/|r| [m]."""
     belt_speeds: tuple[float, float]
     """(left, right) belt speeds [m/s]."""
     tracks: tuple[TrackResponse, TrackResponse]
@@ -126,7 +127,7 @@ _RESIDUAL = 1e-9
 def _turn(speed, r, v, belts, q, chassis, track, branch="", index=0) -> SteadyTurn:
     responses = _balance(speed, r, v, belts, q, chassis, track)[1]
     sprocket_radius = 0.5 * track.parameters.D_drive
-    return SteadyTurn(speed, r, v, math.hypot(speed, v) / r, tuple(belts), responses,
+    return SteadyTurn(speed, r, v, cg_path_radius(speed, v, r), tuple(belts), responses,
                       tuple(t.F_L * sprocket_radius for t in responses), speed * r, tuple(q), branch, index)
 
 
@@ -631,7 +632,7 @@ def describe(turn: SteadyTurn, cletrac: CletracParameters, mirrored: bool = Fals
         f"  yaw rate            {sign * turn.yaw_rate:12.5f} rad/s",
         f"  lateral speed v     {sign * turn.lateral_speed:12.5f} m/s",
         f"  side-slip angle     {math.degrees(sign * turn.side_slip_angle):12.4f} deg",
-        f"  CG path radius      {turn.radius:12.4f} m (sqrt(u^2 + v^2)/r)",
+        f"  CG path radius      {turn.radius:12.4f} m (sqrt(u^2 + v^2)/|r|)",
         f"  lateral accel. u r  {sign * turn.lateral_acceleration:12.4f} m/s^2",
         f"  belt-speed ratio    {turn.ratio:12.5f} (outer/inner)",
         f"  engine torque       {torques.engine:12.2f} N m",

@@ -1,25 +1,23 @@
 """Compile the physics modules with mypyc (the same Python source, typed by its annotations).
 
 Everything else is in pyproject.toml.  The modules listed in
-:data:`COMPILED` are plain Python; mypyc turns each into a C extension that
-Python imports in its place, and the FMU packaging bundles those extensions
-(:mod:`fmu_kit.packaging`).  The source stays the one implementation: without
+:data:`COMPILED` (``vehicle_fmus.building.COMPILED_SOURCES``, the one list)
+are plain Python; mypyc turns each into a C extension that Python imports
+in its place, and every FMU bundles them compiled under its own names
+(:mod:`fmu_kit.compiling`).  The source stays the one implementation: without
 a compiler, or with ``TRACKED_VEHICLE_PURE_PYTHON=1``, the package installs
 and runs as plain Python, and ``tests/test_compiled.py`` checks that both
 give bit-identical results.
 """
 
 import os
+import sys
 
 from setuptools import setup
 
-COMPILED = {
-    # group (native library <group>__mypyc): its modules, one package per group so
-    # that each FMU bundles only the library of the package it ships
-    "track_fmu": ["track_fmu/load_distribution.py", "track_fmu/friction.py", "track_fmu/track.py",
-                  "track_fmu/drive.py"],
-    "vehicle_fmus": ["vehicle_fmus/chassis.py", "vehicle_fmus/cletrac.py", "vehicle_fmus/driver.py"],
-}
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+# the one list, which the FMU build uses too; vehicle_fmus.building imports only the standard library
+from vehicle_fmus.building import COMPILED_SOURCES as COMPILED  # noqa: E402
 
 
 def compiled_extensions():

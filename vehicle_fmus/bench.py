@@ -1,8 +1,9 @@
 """Where the time goes: the benchmark of the co-simulation, printed as figures and ratios.
 
-    python -m vehicle_fmus.bench [--dist dist] [--quick]
+    python -m vehicle_fmus.bench [--dist DIR] [--quick]
 
-Run from the repository root after ``python build.py``.  In one run, on one
+Without ``--dist`` it takes the FMUs from ./dist if built, else from the
+per-user build (:func:`vehicle_fmus.building.default_dist`).  In one run, on one
 machine, it prints (medians of several repeats; the ratios are what matter,
 since shared machines are noisy):
 
@@ -51,6 +52,7 @@ from pathlib import Path
 
 from track_fmu.track import Track, TrackParameters
 
+from .building import FMUS, default_dist, package_folder
 from .master import Master, exchange_levels
 from .scenario import Scenario, load, run_scenario, run_scenarios
 from .ssp import read_system, write_ssp
@@ -90,9 +92,8 @@ def floor_system(work: Path) -> Path:
     """Build the trivial FMU and the ring of four of them as an SSP file in ``work``."""
     from fmu_kit.packaging import build_fmu
 
-    root = Path(__file__).resolve().parents[1]
-    fmu = build_fmu("vehicle_fmus.floor_fmu:FloorSlave", "BenchFloor", [root / "vehicle_fmus", root / "fmu_kit"],
-                    work)
+    fmu = build_fmu("vehicle_fmus.floor_fmu:FloorSlave", "BenchFloor",
+                    [package_folder("vehicle_fmus"), package_folder("fmu_kit")], work)
     names = [f"floor{i}" for i in range(FLOOR_INSTANCES)]
     wiring = [Connection(a, f"y{k}", b, f"u{k}") for a, b in zip(names, names[1:] + names[:1])
               for k in range(1, 7)]
@@ -104,8 +105,7 @@ def hollow_system(work: Path) -> Path:
     """The vehicle system (``TrackedVehicle``) of the hollow FMUs of :mod:`vehicle_fmus.floor_fmu`, in ``work``."""
     from fmu_kit.packaging import build_fmu
 
-    root = Path(__file__).resolve().parents[1]
-    packages = [root / "vehicle_fmus", root / "track_fmu", root / "fmu_kit"]
+    packages = [package_folder(name) for name in ("vehicle_fmus", "track_fmu", "fmu_kit")]
     fmus = {identifier: build_fmu(f"vehicle_fmus.floor_fmu:Hollow{identifier}", f"Hollow{identifier}", packages,
                                   work)
             for identifier in ("TrackModule", "Chassis", "CletracTransmission")}
@@ -144,10 +144,7 @@ class InProcess:
     """
 
     def __init__(self, ssp: Path, start_values: dict, inputs: dict):
-        sys.path.insert(0, str(Path.cwd()))
-        import build
-
-        shells = {identifier: shell for identifier, shell, _ in build.FMUS}
+        shells = {identifier: shell for identifier, shell, _ in FMUS}
         system = read_system(ssp)
         self.slaves = {}
         for name, source in system.components.items():
@@ -240,12 +237,13 @@ def family_step(ssp: Path, quick: bool) -> tuple[float, float, float, list[tuple
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description="Benchmark of the tracked-vehicle co-simulation.")
-    parser.add_argument("--dist", type=Path, default=Path("dist"), help="built FMUs and systems (default: dist/)")
+    parser.add_argument("--dist", type=Path, help="built FMUs and systems (default: ./dist if it holds them, "
+                        "else the per-user build)")
     parser.add_argument("--quick", action="store_true", help="fewer repeats and a 1e-3 s reference (a smoke run)")
     args = parser.parse_args(argv)
-    ssp = args.dist / "TrackedVehicle.ssp"
+    ssp = (args.dist if args.dist is not None else default_dist()) / "TrackedVehicle.ssp"
     if not ssp.is_file():
-        print(f"error: no system file {ssp}; run 'python build.py' first", file=sys.stderr)
+        print(f"error: no system file {ssp}; build it with 'track-cosim build --dest DIR'", file=sys.stderr)
         return 2
     repeats = 3 if args.quick else 7
     step = 0.01

@@ -6,6 +6,8 @@
                        (every stationary turn, one row each, its stability; exit 1 if none exists)
     track-cosim report [--out DIR] [--quick]
     track-cosim sweep SCENARIO --grid NAME=START:STOP:N ... [--scheduler ADDRESS] [--out DIR]  (vehicle_fmus.sweep)
+    track-cosim build [--dest DIR]   (the FMUs, the SSP systems, the cross-check files; vehicle_fmus.building)
+    track-cosim --version
 
 Each command is a thin wrapper over the Python API (:func:`vehicle_fmus.scenario.run_scenario`,
 :func:`vehicle_fmus.scenario.available`); ``run`` writes ``DIR/SCENARIO.csv``
@@ -13,6 +15,10 @@ Each command is a thin wrapper over the Python API (:func:`vehicle_fmus.scenario
 the run's summary figures (:mod:`vehicle_fmus.metrics`: settled and when, the
 mean yaw rate, speed and CG path radius over the settling window, the drum-stop
 time), the same figures as the report's and a sweep's.
+
+Without ``--dist``, ``run``, ``report`` and ``sweep`` take the FMUs from ``./dist`` if it
+holds them all, else from the per-user build of the installed version
+(:func:`vehicle_fmus.building.default_dist`), built there on first use.
 """
 
 from __future__ import annotations
@@ -28,7 +34,17 @@ from .master import CosimulationError
 from .plots import plot_run
 from . import sweep as sweeps
 
-DEFAULT_DIST = Path("dist")
+DEFAULT_DIST = None
+"""``--dist`` not given: :func:`_dist` looks in ./dist, then in the per-user build."""
+DIST_HELP = ("built FMUs and systems (default: ./dist if it holds them, else the per-user build of this "
+             "version, made on first use)")
+
+
+def _dist(args) -> Path:
+    """``--dist``, else ./dist if built, else the per-user build (:func:`vehicle_fmus.building.default_dist`)."""
+    from .building import default_dist
+
+    return args.dist if args.dist is not None else default_dist()
 
 
 class ProgressBar:
@@ -73,9 +89,9 @@ def _run(args) -> int:
     except (FileNotFoundError, ValueError) as problem:
         print(f"error: {problem}", file=sys.stderr)
         return 2
-    ssp = args.ssp or args.dist / f"{scenario.system}.ssp"
+    ssp = args.ssp or _dist(args) / f"{scenario.system}.ssp"
     if not ssp.is_file():
-        print(f"error: no system file {ssp}; run 'python build.py' first", file=sys.stderr)
+        print(f"error: no system file {ssp}; build it with 'track-cosim build --dest DIR'", file=sys.stderr)
         return 2
     progress = ProgressBar(scenario.name)
     csv_path = args.out / f"{scenario.name}.csv"
@@ -139,13 +155,14 @@ def _steady(args) -> int:
 
 
 def _report(args) -> int:
+    dist = _dist(args)
     missing = [name for name in ("TrackedVehicle", "TrackedVehicleWithDriver")
-               if not (args.dist / f"{name}.ssp").is_file()]
+               if not (dist / f"{name}.ssp").is_file()]
     if missing:
-        print(f"error: no system files {', '.join(missing)} in {args.dist}; run 'python build.py' first",
-              file=sys.stderr)
+        print(f"error: no system files {', '.join(missing)} in {dist}; build them with "
+              "'track-cosim build --dest DIR'", file=sys.stderr)
         return 2
-    page = report.write_report(args.dist, args.out, quick=args.quick)
+    page = report.write_report(dist, args.out, quick=args.quick)
     print(f"wrote {page} and {page.with_suffix('.md')}")
     return 0
 
@@ -158,6 +175,9 @@ def _list(args) -> int:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="track-cosim", description="Tracked-vehicle co-simulation on FMUs.")
+    from . import building  # track-cosim build and --version
+
+    parser.add_argument("--version", action="version", version=f"%(prog)s {building.version()}")
     commands = parser.add_subparsers(dest="command", required=True)
     run = commands.add_parser("run", help="run a scenario, write CSV and PNG")
     run.add_argument("scenario", help="a scenario name (track-cosim list) or a scenario file")
@@ -167,7 +187,7 @@ def main(argv=None) -> int:
                      help="override a parameter, e.g. --set chassis.m=14000 (repeatable)")
     run.add_argument("--out", type=Path, default=Path("results"), help="output folder (default: results/)")
     run.add_argument("--ssp", type=Path, help="system file (default: DIST/<the scenario's system>.ssp)")
-    run.add_argument("--dist", type=Path, default=DEFAULT_DIST, help=f"built FMUs and systems (default: {DEFAULT_DIST}/)")
+    run.add_argument("--dist", type=Path, default=DEFAULT_DIST, help=DIST_HELP)
     run.set_defaults(handler=_run)
     steady = commands.add_parser("steady", help="every stationary turn of the whole vehicle at a speed (Jakobsson), "
                                  "with its stability")
@@ -183,11 +203,14 @@ def main(argv=None) -> int:
     steady.set_defaults(handler=_steady)
     reporting = commands.add_parser("report", help="run every verification manoeuvre, write DIR/index.html")
     reporting.add_argument("--out", type=Path, default=Path("report"), help="output folder (default: report/)")
-    reporting.add_argument("--dist", type=Path, default=DEFAULT_DIST, help=f"built systems (default: {DEFAULT_DIST}/)")
+    reporting.add_argument("--dist", type=Path, default=DEFAULT_DIST, help=DIST_HELP)
     reporting.add_argument("--quick", action="store_true", help="smaller families and shorter runs")
     reporting.set_defaults(handler=_report)
     sweeping = commands.add_parser("sweep", help="a parameter grid of co-simulations on Dask, with a stability map")
     sweeps.add_arguments(sweeping).set_defaults(handler=sweeps.command)
+    builder = commands.add_parser("build", help="build the FMUs, the SSP systems and the cross-check files "
+                                  "from the installed package (default: into ./dist)")
+    building.add_arguments(builder).set_defaults(handler=building.command)
     listing = commands.add_parser("list", help="list the scenarios")
     listing.set_defaults(handler=_list)
     args = parser.parse_args(argv)

@@ -101,7 +101,8 @@ from .master import CosimulationError
 from .metrics import SettleCriterion
 from .scenario import Scenario, load, run_scenario
 
-DEFAULT_DIST = Path("dist")
+DEFAULT_DIST = None
+"""``--dist`` not given: ./dist if built, else the per-user build (:func:`vehicle_fmus.building.default_dist`)."""
 TRACKS = ("track_left", "track_right")
 SCENARIO_FIELDS = ("speed", "step", "stop_time", "brake_steer.k_b")
 ALIASES = {"k_b": "brake_steer.k_b", "stop": "stop_time"}
@@ -536,7 +537,7 @@ def run_sweep(scenario: Scenario | str, axes: list[Axis], ssp: Path, out: Path, 
         scenario = load(scenario)
     ssp = Path(ssp).resolve()
     if not ssp.is_file():
-        raise FileNotFoundError(f"no system file {ssp}; run 'python build.py' first")
+        raise FileNotFoundError(f"no system file {ssp}; build it with 'track-cosim build --dest DIR'")
     points = grid_points(axes, fixed)
     check_names(ssp, scenario, points)
     table = ResultsTable(out)
@@ -813,7 +814,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.add_argument("--out", type=Path, default=Path("results/sweep"),
                         help="output folder: sweep.parquet, series/, the PNGs (default: results/sweep)")
     parser.add_argument("--ssp", type=Path, help="system file (default: DIST/<the scenario's system>.ssp)")
-    parser.add_argument("--dist", type=Path, default=DEFAULT_DIST, help=f"built systems (default: {DEFAULT_DIST}/)")
+    parser.add_argument("--dist", type=Path, default=DEFAULT_DIST, help="built systems (default: ./dist if it holds "
+                        "them, else the per-user build of this version, made on first use)")
     parser.add_argument("--bench", action="store_true", help="measure the sweep throughput on 1 and 2 local "
                         "workers (16 brake-steer points) and print points/s and the ratio")
     parser.add_argument("--bench-points", type=int, default=16, help="points of the benchmark (default: 16)")
@@ -832,9 +834,13 @@ def command(args) -> int:
     if chosen is None:
         print("error: a scenario is needed (track-cosim list)", file=sys.stderr)
         return 2
+    if args.ssp is None and args.dist is None:
+        from .building import default_dist
+
+        args.dist = default_dist()
     ssp = args.ssp or args.dist / f"{getattr(chosen, 'system', 'TrackedVehicle')}.ssp"
     if not ssp.is_file():
-        print(f"error: no system file {ssp}; run 'python build.py' first", file=sys.stderr)
+        print(f"error: no system file {ssp}; build it with 'track-cosim build --dest DIR'", file=sys.stderr)
         return 2
     if args.bench:
         load_before = os.getloadavg()[0]

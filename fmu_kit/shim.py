@@ -226,10 +226,19 @@ def install_shim(fmu_path: Path) -> None:
                 zout.writestr(runtime_name, runtime_text)
                 zout.writestr(probe_name, PROBE_PATH.read_bytes())
                 zout.writestr(guid_name, guid + "\n")
+            # mkstemp creates the file 0600; give it the mode of a plain file write (0666 less the umask)
+            os.chmod(tmp_name, 0o666 & ~_umask())
             shutil.move(tmp_name, fmu_path)
         finally:
             if os.path.exists(tmp_name):
                 os.unlink(tmp_name)
+
+
+def _umask() -> int:
+    """The process's umask (read by setting it, and set back at once)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 def _write_executable(zout: zipfile.ZipFile, name: str, data: bytes) -> None:

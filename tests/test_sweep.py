@@ -141,19 +141,20 @@ def test_a_sweep_loses_no_point_when_a_worker_is_killed_and_resumes_with_nothing
 
 def test_a_failing_point_is_recorded_with_its_error_and_the_sweep_goes_on(ssp, cluster, tmp_path):
     _, client = cluster
-    axes = [parse_axis("tracks.mu_T=0.6,-1")]
-    report = run_sweep("straight", axes, ssp, tmp_path, fixed={"stop_time": 0.3}, client=client,
-                       progress=False)
+    axes = [parse_axis("chassis.h=0.9,1000")]  # in the declared range; a CG 1 km high tips the vehicle over
+    fixed = {"chassis.m": 1e7, "tracks.v_s": 1000.0, "stop_time": 3.5}
+    report = run_sweep("velocity-steer", axes, ssp, tmp_path, fixed=fixed, client=client, progress=False)
     assert (report.ran, report.failed) == (2, 1)
-    rows = {row["tracks.mu_T"]: row for row in read_table(tmp_path)}
-    assert rows[0.6]["status"] == "ok" and abs(rows[0.6]["settled_yaw_rate"]) < 1e-9
-    assert not rows[0.6]["settled"] and math.isnan(rows[0.6]["settle_time"])  # 0.3 s: shorter than the window
-    assert rows[-1.0]["status"] == "failed" and rows[-1.0]["series"] is None
-    assert "CosimulationError: instance track_left: initialisation failed" in rows[-1.0]["error"]
-    assert run_sweep("straight", axes, ssp, tmp_path, fixed={"stop_time": 0.3}, client=client,
+    rows = {row["chassis.h"]: row for row in read_table(tmp_path)}
+    assert rows[0.9]["status"] == "ok" and rows[0.9]["series"] is not None
+    assert rows[1000.0]["status"] == "failed" and rows[1000.0]["series"] is not None  # the rows up to it
+    assert "CosimulationError: instance track_" in rows[1000.0]["error"]
+    assert run_sweep("velocity-steer", axes, ssp, tmp_path, fixed=fixed, client=client,
                      progress=False).ran == 0  # a failure is a result: not redone
-    with pytest.raises(ValueError, match="no variable 'mu_X'"):
-        run_sweep("straight", [parse_axis("tracks.mu_X=1,2")], ssp, tmp_path, client=client, progress=False)
+    for axis, refused in (("tracks.mu_X=1,2", "tracks have no settable variable 'mu_X'; did you mean tracks.mu_T"),
+                          ("tracks.mu_T=0.6,-1", "outside its range")):  # refused before any point runs
+        with pytest.raises(ValueError, match=refused):
+            run_sweep("straight", [parse_axis(axis)], ssp, tmp_path, client=client, progress=False)
 
 
 def test_an_interrupted_sweep_resumes_with_the_points_left(ssp, cluster, tmp_path):

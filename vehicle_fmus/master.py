@@ -22,7 +22,9 @@ is enough here and in any other master.
 Every output of every instance is recorded at every communication point (or
 every ``output_interval``).  A failing FMU call stops the run with a
 :class:`CosimulationError` naming the instance, the call, the variables and the
-time, and carrying the rows computed so far.
+time, and carrying the rows computed so far; a KeyboardInterrupt raised
+between FMU calls (by a progress callback) stops it with :class:`Interrupted`,
+which carries them too.
 """
 
 from __future__ import annotations
@@ -51,6 +53,15 @@ class CosimulationError(RuntimeError):
     def __init__(self, message: str, result: "Result"):
         super().__init__(message)
         self.result = result
+
+
+class Interrupted(KeyboardInterrupt):
+    """The run was interrupted (Ctrl-C); ``result`` holds every row recorded before, ``time`` the last one's."""
+
+    def __init__(self, result: "Result"):
+        self.result = result
+        self.time = float(result.rows[-1, 0]) if len(result.rows) else math.nan
+        super().__init__(f"interrupted at t = {self.time:g} s")
 
 
 class Result(NamedTuple):
@@ -399,6 +410,8 @@ class Master:
             raise CosimulationError(str(failure), self._result(rows)) from failed
         except _Failure as failure:
             raise CosimulationError(str(failure), self._result(rows)) from failure.__cause__
+        except KeyboardInterrupt:  # between FMU calls (a progress callback): keep the rows so far
+            raise Interrupted(self._result(rows)) from None
         return self._result(rows)
 
     def _result(self, rows) -> Result:

@@ -57,11 +57,11 @@ class Scenario:
     def signals(self, overrides: dict | None = None) -> dict[str, Callable[[float], float]]:
         """The inputs as functions of time (the brake-steer torques from the stationary solver)."""
         inputs = dict(self.inputs)
-        if self.brake_steer:
+        if self.brake_steer:  # the stationary turn's torques, unless the scenario gives an input itself
             torques = brake_steer_torques(self.speed, float(self.brake_steer["k_b"]),
                                           {**self.parameters, **(overrides or {})})
-            inputs.update({"transmission.M_engine": torques.engine, "transmission.M_brake_left": torques.brake,
-                           "transmission.M_brake_right": 0.0})
+            inputs = {"transmission.M_engine": torques.engine, "transmission.M_brake_left": torques.brake,
+                      "transmission.M_brake_right": 0.0, **inputs}
         return {key: signal(key, spec) for key, spec in inputs.items()}
 
 
@@ -98,15 +98,31 @@ def load(name_or_path: str | Path) -> Scenario:
     path = available().get(str(name_or_path), Path(name_or_path))
     if not path.is_file():
         raise FileNotFoundError(f"no scenario {name_or_path!r}; known: {', '.join(available())}")
-    data = tomllib.loads(path.read_text())
+    try:
+        data = tomllib.loads(path.read_text())
+    except (OSError, UnicodeDecodeError) as problem:
+        raise ValueError(f"scenario {path}: cannot be read ({problem})") from None
+    except tomllib.TOMLDecodeError as problem:
+        raise ValueError(f"scenario {path}: not valid TOML ({problem})") from None
     unknown = set(data) - {"description", "system", "stop_time", "step", "speed", "parameters", "inputs",
                            "brake_steer"}
     if unknown:
         raise ValueError(f"scenario {path}: unknown keys {sorted(unknown)}")
-    return Scenario(path.stem, data.get("description", ""), float(data["stop_time"]), float(data["step"]),
-                    float(data.get("speed", 0.0)), dict(data.get("parameters", {})),
-                    dict(data.get("inputs", {})), dict(data.get("brake_steer", {})),
-                    data.get("system", SYSTEM_NAME))
+    missing = [key for key in ("stop_time", "step") if key not in data]
+    if missing:
+        raise ValueError(f"scenario {path}: no {' and no '.join(missing)}")
+    tables = {key: data.get(key, {}) for key in ("parameters", "inputs", "brake_steer")}
+    wrong = [key for key, table in tables.items() if not isinstance(table, dict)]
+    if wrong:
+        raise ValueError(f"scenario {path}: {', '.join(wrong)} must be a table ([{wrong[0]}])")
+    if tables["brake_steer"] and "k_b" not in tables["brake_steer"]:
+        raise ValueError(f"scenario {path}: [brake_steer] needs k_b")
+    try:
+        return Scenario(path.stem, str(data.get("description", "")), float(data["stop_time"]),
+                        float(data["step"]), float(data.get("speed", 0.0)), dict(tables["parameters"]),
+                        dict(tables["inputs"]), dict(tables["brake_steer"]), str(data.get("system", SYSTEM_NAME)))
+    except (TypeError, ValueError) as problem:
+        raise ValueError(f"scenario {path}: stop_time, step and speed are numbers ({problem})") from None
 
 
 def start_values(scenario: Scenario, step: float, overrides: dict | None,

@@ -7,7 +7,9 @@
 
 **Grid.** ``NAME=START:STOP:N`` is ``N`` evenly spaced values from ``START`` to
 ``STOP`` (both included), ``NAME=V1,V2,...`` a list; several ``--grid`` give the
-cartesian product.  A name is
+cartesian product.  A name is one of :mod:`vehicle_fmus.settings`, the grammar of
+every command's ``--set`` (``track-cosim variables`` lists them; each value
+is checked against the variable's declared range before any point runs):
 
 - an FMU parameter or input ``instance.variable`` (``chassis.m``,
   ``track_left.mu_T``, ``transmission.U_p``): set before initialisation; a
@@ -96,18 +98,19 @@ from typing import Callable, Iterable
 
 import numpy as np
 
-from . import metrics, stationary
+from . import metrics, settings, stationary
 from .master import CosimulationError
 from .metrics import SettleCriterion
 from .scenario import Scenario, load, run_scenario
+from .usage import Parser, system_problem
 
 DEFAULT_DIST = None
 """``--dist`` not given: ./dist if built, else the per-user build (:func:`vehicle_fmus.building.default_dist`)."""
-TRACKS = ("track_left", "track_right")
-SCENARIO_FIELDS = ("speed", "step", "stop_time", "brake_steer.k_b")
-ALIASES = {"k_b": "brake_steer.k_b", "stop": "stop_time"}
+TRACKS = settings.TRACKS
+SCENARIO_FIELDS = settings.FIELD_NAMES
+ALIASES = settings.ALIASES
 POLICIES = ("clamp", "skip")
-BRAKE_STEER_INPUTS = ("transmission.M_engine", "transmission.M_brake_left", "transmission.M_brake_right")
+BRAKE_STEER_INPUTS = settings.BRAKE_STEER_INPUTS
 TABLE = "sweep.parquet"
 SERIES = "series"
 MAP = "stability_map.png"
@@ -125,14 +128,7 @@ class Axis:
     values: tuple[float, ...]
 
 
-def _number(text: str, what: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise ValueError(f"{what}: {text!r} is not a number") from None
-    if not math.isfinite(value):
-        raise ValueError(f"{what}: {text!r} is not a finite number")
-    return value
+_number = settings.number
 
 
 def _canonical(value: float) -> float:
@@ -142,7 +138,7 @@ def _canonical(value: float) -> float:
 
 def canonical_name(name: str) -> str:
     """The grid name with its alias resolved (``k_b`` -> ``brake_steer.k_b``); checks its form."""
-    name = ALIASES.get(name.strip(), name.strip())
+    name = settings.canonical(name)
     if name in SCENARIO_FIELDS:
         return name
     instance, dot, variable = name.partition(".")
@@ -189,10 +185,7 @@ def grid_points(axes: Iterable[Axis], fixed: dict[str, float] | None = None) -> 
             for combination in itertools.product(*(a.values for a in axes))]
 
 
-def expand(name: str) -> list[str]:
-    """The ``instance.variable`` names a grid name sets (``tracks.x`` sets both tracks)."""
-    instance, _, variable = name.partition(".")
-    return [f"{track}.{variable}" for track in TRACKS] if instance == "tracks" else [name]
+expand = settings.expand
 
 
 def point_id(scenario: Scenario, point: dict[str, float], policy: str) -> str:
@@ -205,29 +198,13 @@ def point_id(scenario: Scenario, point: dict[str, float], policy: str) -> str:
 def configure(scenario: Scenario, point: dict[str, float]) -> tuple[Scenario, dict[str, float]]:
     """The scenario of one point and its ``instance.variable`` overrides.
 
-    Scenario fields replace the scenario's; a name that is one of the
-    scenario's inputs replaces that signal by the constant; any other name is
-    an FMU parameter override.  Whole numbers are passed as ``int`` so that
-    Integer variables (``track_left.n``) can be swept too.
+    :func:`vehicle_fmus.settings.apply`: scenario fields replace the
+    scenario's; an input (or a name that is one of the scenario's inputs)
+    replaces that signal by the constant; any other name is an FMU parameter
+    override.  Whole numbers are passed as ``int`` so that Integer variables
+    (``track_left.n``) can be swept too.
     """
-    changes, inputs, overrides = {}, dict(scenario.inputs), {}
-    brake_steer = dict(scenario.brake_steer)
-    generated = BRAKE_STEER_INPUTS if brake_steer else ()
-    for name, value in point.items():
-        if name == "brake_steer.k_b":
-            brake_steer["k_b"] = float(value)
-        elif name in SCENARIO_FIELDS:
-            changes[name] = float(value)
-        else:
-            for key in expand(name):
-                number = int(value) if float(value).is_integer() else float(value)
-                if key in inputs or key in generated:
-                    inputs[key] = float(value)
-                else:
-                    overrides[key] = number
-    if "brake_steer.k_b" in point and not scenario.brake_steer:
-        raise ValueError(f"brake_steer.k_b is swept but scenario {scenario.name!r} is no brake-steer manoeuvre")
-    return replace(scenario, inputs=inputs, brake_steer=brake_steer, **changes), overrides
+    return settings.apply(scenario, point, settings.catalogue(scenario.system))
 
 
 # ---- the stationary limit ----------------------------------------------------------------------
@@ -491,31 +468,11 @@ def local_cluster(workers: int | None = None):
 
 
 def check_names(ssp: Path, scenario: Scenario, points: list[dict]) -> None:
-    """Refuse a grid name that is no variable of the system before any point runs (a typo would
-    otherwise give a table of failed points, each skipped on re-run)."""
-    from fmpy import extract, read_model_description
-
-    from .ssp import read_system
-
-    system = read_system(ssp)
-    folder = extract(str(ssp))
-    try:
-        variables = {source: {v.name for v in read_model_description(str(Path(folder, source))).modelVariables}
-                     for source in set(system.components.values())}
-    finally:
-        import shutil
-
-        shutil.rmtree(folder, ignore_errors=True)
-    for name in dict.fromkeys(name for point in points for name in point):
-        if name in SCENARIO_FIELDS:
-            continue
-        for key in expand(name):
-            instance, _, variable = key.partition(".")
-            if instance not in system.components:
-                raise ValueError(f"{name}: no instance {instance!r} (instances: {', '.join(system.components)}"
-                                 ", or tracks)")
-            if variable not in variables[system.components[instance]]:
-                raise ValueError(f"{name}: instance {instance} has no variable {variable!r}")
+    """Refuse a name or value no point can use before any point runs (a typo would otherwise give a
+    table of failed points, each skipped on re-run): :func:`vehicle_fmus.settings.validate`, the
+    same check as every command's ``--set``."""
+    for point in points:
+        settings.validate(point, scenario=scenario, what="sweep")
 
 
 def run_sweep(scenario: Scenario | str, axes: list[Axis], ssp: Path, out: Path, *,
@@ -778,13 +735,21 @@ def benchmark(ssp: Path, points: int = 16, workers: Iterable[int] = (1, 2), scen
 
 # ---- the command -------------------------------------------------------------------------------
 def _assignment(text: str) -> tuple[str, float]:
-    name, sep, value = text.partition("=")
-    if not sep:
-        raise argparse.ArgumentTypeError(f"--set takes NAME=VALUE, not {text!r}")
     try:
-        return canonical_name(name), _number(value, f"--set {name}")
+        return settings.parse_assignment(text)
     except ValueError as problem:
         raise argparse.ArgumentTypeError(str(problem)) from None
+
+
+def _field(name: str):
+    setting = next(f for f in settings.FIELDS if f.name == name)
+
+    def parse(text: str) -> float:
+        try:
+            return settings.check(setting, text, "value")
+        except ValueError as problem:
+            raise argparse.ArgumentTypeError(str(problem).removeprefix("value: ").removeprefix("value ")) from None
+    return parse
 
 
 def _axis(text: str) -> Axis:
@@ -802,9 +767,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
                         "cartesian product); NAME is instance.variable, tracks.variable (both tracks), speed, "
                         "k_b, step or stop")
     parser.add_argument("--set", type=_assignment, action="append", default=[], metavar="NAME=VALUE",
-                        help="a value for every point (repeatable)")
-    parser.add_argument("--step", type=float, help="communication step [s] (default: the scenario's)")
-    parser.add_argument("--stop", type=float, help="stop time [s] (default: the scenario's)")
+                        help="a value for every point (repeatable), the same names as --grid ('track-cosim "
+                        "variables' lists them)")
+    parser.add_argument("--step", type=_field("step"), help="communication step [s] (default: the scenario's)")
+    parser.add_argument("--stop", type=_field("stop_time"), help="stop time [s] (default: the scenario's)")
     parser.add_argument("--scheduler", metavar="ADDRESS", help="run on an existing Dask cluster, e.g. "
                         "tcp://host:8786 (default: a local cluster of --workers processes)")
     parser.add_argument("--workers", type=int, help="processes of the local cluster (default: one per core)")
@@ -842,6 +808,10 @@ def command(args) -> int:
     if not ssp.is_file():
         print(f"error: no system file {ssp}; build it with 'track-cosim build --dest DIR'", file=sys.stderr)
         return 2
+    problem = system_problem(ssp)
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
     if args.bench:
         load_before = os.getloadavg()[0]
         rates = benchmark(ssp, points=args.bench_points, scenario=chosen.name, repeats=args.bench_repeats)
@@ -861,9 +831,24 @@ def command(args) -> int:
         fixed["step"] = args.step
     if args.stop is not None:
         fixed["stop_time"] = args.stop
+    try:  # every name and value, as every command checks them, before the cluster starts
+        settings.validate(fixed, scenario=chosen)
+        for axis in args.grid:
+            settings.validate([(axis.name, value) for value in axis.values], scenario=chosen, what="--grid")
+    except ValueError as problem:
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
+    if args.out.exists() and not args.out.is_dir():
+        print(f"error: --out {args.out}: a file of that name exists; give a folder", file=sys.stderr)
+        return 2
     try:
         report = run_sweep(chosen, args.grid, ssp, args.out, fixed=fixed, scheduler=args.scheduler,
                            workers=args.workers, policy=args.above_critical)
+    except KeyboardInterrupt:
+        saved = len(ResultsTable(args.out).rows) if (args.out / TABLE).is_file() else 0
+        print(f"interrupted: {saved} points saved in {args.out / TABLE}; run the same command again to resume "
+              "(the saved points are not run again)", file=sys.stderr)
+        return 130
     except (ValueError, OSError) as problem:  # a bad grid name, no SSP file, no scheduler at the address
         print(f"error: {problem}", file=sys.stderr)
         return 2
@@ -880,7 +865,7 @@ def command(args) -> int:
 
 def main(argv=None) -> int:
     """``python -m vehicle_fmus.sweep``: the same as ``track-cosim sweep``."""
-    parser = add_arguments(argparse.ArgumentParser(prog="python -m vehicle_fmus.sweep",
+    parser = add_arguments(Parser(prog="python -m vehicle_fmus.sweep",
                                                    description=__doc__.splitlines()[0]))
     return command(parser.parse_args(argv))
 

@@ -29,8 +29,9 @@ large-side-slip hump (at 5.5 m/s: r about 0.96 rad/s, v about -1.3 m/s), so a
 ratio can have several turns.  :func:`steady_turns` finds every one (each
 crossing of U along the curve, bracketed and refined), labelled ``low-slip``
 (the branch from straight running up to the first maximum of U) or
-``large-slip`` and numbered by side slip; :func:`steady_turn` gives the one
-with the least side slip.  Above a critical speed the centripetal force
+``large-slip`` and numbered by side slip (:func:`curve_branches` labels the
+points of the curve alike); :func:`steady_turn` gives the one with the
+least side slip.  Above a critical speed the centripetal force
 needed exceeds what the tracks can give at the imposed ratio on every branch
 and no stationary turn exists (the report's explanation of why Gerbert and
 Olsson found no solution above 5 m/s): :func:`critical_speed` is that limit
@@ -350,6 +351,18 @@ def stationary_curve(speed: float, chassis_parameters: ChassisParameters | None 
             for x in _Curve(speed, chassis, track, max_slip_angle).points()]
 
 
+def curve_branches(curve: list[CurvePoint]) -> list[str]:
+    """The branch of each point of a :func:`stationary_curve`, as :func:`steady_turns` labels its turns.
+
+    ``"low-slip"`` from straight running up to and including the first
+    maximum of U along the curve (or the first point where the inner belt
+    stands), ``"large-slip"`` beyond it: a turn between points ``i - 1`` and
+    ``i`` has the label of point ``i``.
+    """
+    fold = _first_fold([[p.yaw_rate, p.lateral_speed, *p.belt_speeds, *p.deflection] for p in curve])
+    return ["low-slip" if i <= fold else "large-slip" for i in range(len(curve))]
+
+
 def steady_turns(speed: float, ratio: float, chassis_parameters: ChassisParameters | None = None,
                  track_parameters: TrackParameters | None = None,
                  max_slip_angle: float = MAX_SLIP_ANGLE, first_only: bool = False) -> list[SteadyTurn]:
@@ -435,17 +448,23 @@ def steady_turn(speed: float, ratio: float, chassis_parameters: ChassisParameter
 @lru_cache(maxsize=64)
 def critical_speed(ratio: float, chassis_parameters: ChassisParameters | None = None,
                    track_parameters: TrackParameters | None = None, tolerance: float = 1e-3,
-                   start: float = 0.5, increment: float = 0.5) -> float:
+                   start: float = 0.5, increment: float = 0.5, branch: str | None = None) -> float:
     """The largest forward speed at which a stationary turn with belt-speed ratio ``ratio`` exists [m/s].
 
     The limit of existence over every branch: the speed is raised from
     ``start`` by ``increment`` until :func:`steady_turns` finds no turn, then
     the limit is bisected to ``tolerance`` on the same test.  At it the top of
     U along the curve of turns (:func:`largest_ratio`) comes down to ``ratio``.
-    Results are cached (the parameters are frozen dataclasses).
+    ``branch = "low-slip"`` asks for the end of that branch alone instead (a
+    turn labelled so must exist; 5.417 m/s at U = 1.5 for the reference
+    vehicle).  Results are cached (the parameters are frozen dataclasses).
     """
+    if branch not in (None, "low-slip"):
+        raise ValueError(f"branch = {branch!r}: None (every branch) or 'low-slip'")
+
     def exists(speed):
-        return bool(steady_turns(speed, ratio, chassis_parameters, track_parameters, first_only=True))
+        turns = steady_turns(speed, ratio, chassis_parameters, track_parameters, first_only=True)
+        return bool(turns) and (branch is None or turns[0].branch == branch)
 
     if not exists(start):
         raise NoStationaryTurn(f"no stationary turn with belt-speed ratio U = {ratio:.6g} even at {start!r} m/s")

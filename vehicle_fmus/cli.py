@@ -8,6 +8,14 @@
     track-cosim sweep SCENARIO --grid NAME=START:STOP:N ... [--scheduler ADDRESS] [--out DIR]  (vehicle_fmus.sweep)
     track-cosim build [--dest DIR]   (the FMUs, the SSP systems, the cross-check files; vehicle_fmus.building)
     track-cosim --version
+    track-cosim variables [SCENARIO]   (every name --set and --grid take: unit, start, range, description)
+
+``--set NAME=VALUE`` is the same in every command (:mod:`vehicle_fmus.settings`):
+``instance.variable``, ``tracks.variable`` (both tracks) or a scenario field
+(``speed``, ``k_b``, ``step``, ``stop``), checked before anything runs.  Exit
+codes: 0 done, 1 the run failed, 2 a usage error (one line on stderr), 130
+interrupted (Ctrl-C: ``run`` writes what it computed), 141 the output's reader
+went away.
 
 Each command is a thin wrapper over the Python API (:func:`vehicle_fmus.scenario.run_scenario`,
 :func:`vehicle_fmus.scenario.available`); ``run`` writes ``DIR/SCENARIO.csv``
@@ -24,13 +32,16 @@ holds them all, else from the per-user build of the installed version
 from __future__ import annotations
 
 import argparse
+import os
+import signal
 import sys
 import time
 from pathlib import Path
 
-from . import metrics, report, stationary
+from . import metrics, report, settings, stationary
 from . import scenario as scenarios
-from .master import CosimulationError
+from .master import CosimulationError, Interrupted
+from .usage import Parser, output_folder_problem, system_problem
 from .plots import plot_run
 from . import sweep as sweeps
 
@@ -45,6 +56,17 @@ def _dist(args) -> Path:
     from .building import default_dist
 
     return args.dist if args.dist is not None else default_dist()
+
+
+SET_HELP = ("NAME=VALUE (repeatable): instance.variable (chassis.m=14000, track_left.alpha=0), tracks.variable "
+            "(both tracks: tracks.mu_T=0.5) or a scenario field (speed, k_b, step, stop); "
+            "'track-cosim variables' lists every name")
+EXIT_CODES = """exit codes:
+  0    done
+  1    the run failed (an FMU call failed, no stationary turn, an unfinished sweep)
+  2    usage error (a bad option, name or value, a missing or unreadable file)
+  130  interrupted (Ctrl-C); run writes what it computed, a sweep keeps its points
+  141  the reader of the output went away (track-cosim ... | head)"""
 
 
 class ProgressBar:
@@ -73,31 +95,100 @@ class ProgressBar:
 
 
 def _assignment(text: str) -> tuple[str, float]:
-    name, sep, value = text.partition("=")
-    if not sep or "." not in name:
-        raise argparse.ArgumentTypeError(f"--set takes instance.variable=value, not {text!r}")
+    """``--set NAME=VALUE``: the form and a finite number here; the name when the command knows its system."""
     try:
-        number = float(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--set {name}: {value!r} is not a number") from None
-    return name, int(number) if number.is_integer() and "." not in value and "e" not in value.lower() else number
+        return settings.parse_assignment(text)
+    except settings.SettingError as problem:
+        raise argparse.ArgumentTypeError(str(problem)) from None
+
+
+def _finite(text: str) -> float:
+    try:
+        return settings.number(text, "value")
+    except settings.SettingError as problem:
+        raise argparse.ArgumentTypeError(str(problem).removeprefix("value: ")) from None
+
+
+def _field(name: str):
+    """An option that is the scenario field ``name`` (``--step`` is ``--set step=...``)."""
+    setting = next(f for f in settings.FIELDS if f.name == name)
+
+    def parse(text: str) -> float:
+        try:
+            return settings.check(setting, text, "value")
+        except settings.SettingError as problem:
+            raise argparse.ArgumentTypeError(str(problem).removeprefix("value: ").removeprefix("value ")) from None
+    return parse
+
+
+class _CtrlC:
+    """Ctrl-C as a flag, raised as KeyboardInterrupt at the next communication point.
+
+    The FMUs run Python code in this process: a KeyboardInterrupt raised inside
+    one would be caught there and reported as a failed FMU call.  A second
+    Ctrl-C before the next point raises at once.
+    """
+
+    def __enter__(self):
+        self.pending = False
+        self.previous = signal.signal(signal.SIGINT, self._handler)
+        return self
+
+    def _handler(self, signum, frame):
+        if self.pending:
+            raise KeyboardInterrupt
+        self.pending = True
+
+    def check(self) -> None:
+        if self.pending:
+            raise KeyboardInterrupt
+
+    def __exit__(self, *exc):
+        signal.signal(signal.SIGINT, self.previous)
 
 
 def _run(args) -> int:
     try:
         scenario = scenarios.load(args.scenario)
+        given = list(args.set) + [(name, value) for name, value in (("step", args.step), ("stop_time", args.stop))
+                                  if value is not None]
+        values = settings.validate(given, scenario=scenario)
+        scenario, overrides = settings.apply(scenario, values, settings.catalogue(scenario.system))
     except (FileNotFoundError, ValueError) as problem:
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
+    problem = output_folder_problem(args.out)
+    if problem:
         print(f"error: {problem}", file=sys.stderr)
         return 2
     ssp = args.ssp or _dist(args) / f"{scenario.system}.ssp"
     if not ssp.is_file():
         print(f"error: no system file {ssp}; build it with 'track-cosim build --dest DIR'", file=sys.stderr)
         return 2
+    problem = system_problem(ssp)
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
     progress = ProgressBar(scenario.name)
-    csv_path = args.out / f"{scenario.name}.csv"
+    csv_path, png_path = args.out / f"{scenario.name}.csv", args.out / f"{scenario.name}.png"
+    title = f"{scenario.name}: {scenario.description}"
     try:
-        result = scenarios.run_scenario(scenario, ssp, step=args.step, stop_time=args.stop,
-                                        overrides=dict(args.set), progress=progress)
+        with _CtrlC() as interrupt:
+            def step_done(fraction: float) -> None:
+                interrupt.check()
+                progress(fraction)
+
+            result = scenarios.run_scenario(scenario, ssp, overrides=overrides, progress=step_done)
+    except Interrupted as stop:
+        progress.close()
+        written = []
+        if len(stop.result.rows):
+            written.append(stop.result.to_csv(csv_path))
+        if len(stop.result.rows) > 1:
+            written.append(plot_run(stop.result, png_path, f"{title} (interrupted at t = {stop.time:g} s)"))
+        kept = f"; wrote {' and '.join(map(str, written))}" if written else "; nothing computed yet"
+        print(f"interrupted at t = {stop.time:g} s of {scenario.stop_time:g} s{kept}", file=sys.stderr)
+        return 130
     except CosimulationError as failure:
         progress.close()
         if len(failure.result.rows):
@@ -106,22 +197,31 @@ def _run(args) -> int:
                   file=sys.stderr)
         print(f"error: {failure}", file=sys.stderr)
         return 1
+    except stationary.NoStationaryTurn as problem:
+        progress.close()
+        print(f"error: {scenario.name} takes its torques from a stationary turn: {problem}", file=sys.stderr)
+        return 1
     except (KeyError, ValueError) as problem:
         progress.close()
-        print(f"error: {problem}", file=sys.stderr)
+        print(f"error: {problem.args[0] if isinstance(problem, KeyError) and problem.args else problem}",
+              file=sys.stderr)
         return 2
     progress.close()
     result.to_csv(csv_path)
-    png_path = plot_run(result, args.out / f"{scenario.name}.png", f"{scenario.name}: {scenario.description}")
+    plot_run(result, png_path, title)
     print(f"wrote {csv_path} and {png_path}")
-    figures = metrics.run_figures(result.column, result.columns, {**scenario.parameters, **dict(args.set)})
+    figures = metrics.run_figures(result.column, result.columns, {**scenario.parameters, **overrides})
     print(metrics.describe(figures))
     return 0
 
 
 def _steady(args) -> int:
     """Every stationary turn at the speed (and ratio, or the turn at the radius), each with its stability."""
-    overrides = dict(args.set)
+    try:
+        overrides = settings.stationary_overrides(dict(args.set))
+    except settings.SettingError as problem:
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
     if not (args.speed > 0.0 and args.speed < float("inf")):
         print(f"error: --speed {args.speed:g}: the speed must be positive (a forward turn, in m/s)", file=sys.stderr)
         return 2
@@ -173,33 +273,62 @@ def _list(args) -> int:
     return 0
 
 
+def _variables(args) -> int:
+    """Every name --set and --grid take, with unit, start value, range and description."""
+    try:
+        scenario = scenarios.load(args.scenario) if args.scenario else None
+        known = settings.catalogue(scenario.system if scenario else settings.SYSTEM_NAME, scenario)
+    except (FileNotFoundError, ValueError) as problem:
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
+    steady = settings.stationary_names(scenario.system if scenario else settings.SYSTEM_NAME)
+    system = scenario.system if scenario else settings.SYSTEM_NAME
+    print(f"--set NAME=VALUE and --grid NAME=... of {'scenario ' + scenario.name if scenario else 'every scenario'} "
+          f"(system {system}); start: {'the scenario' if scenario else 'the FMU'}'s value; "
+          "steady: used by track-cosim steady")
+    print(f"{'NAME':28s} {'UNIT':10s} {'START':>11s}  {'RANGE':24s} {'':6s} DESCRIPTION")
+    for name, setting in known.items():
+        start = "" if setting.start is None else f"{setting.start:g}"
+        low = "" if setting.minimum is None else f"{setting.minimum:g}"
+        high = "" if setting.maximum is None else f"{setting.maximum:g}"
+        kind = "whole " if setting.integer else ""
+        unit = setting.unit if setting.unit and setting.unit != "1" else "-"
+        alias = {v: k for k, v in settings.ALIASES.items()}.get(name)
+        shown = f"{name} ({alias})" if alias else name
+        print(f"{shown:28s} {unit:10s} {start:>11s}  {kind + '[' + low + ', ' + high + ']':24s} "
+              f"{'steady' if name in steady else '':6s} {setting.description}")
+    return 0
+
+
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="track-cosim", description="Tracked-vehicle co-simulation on FMUs.")
+    parser = Parser(prog="track-cosim", description="Tracked-vehicle co-simulation on FMUs.", epilog=EXIT_CODES,
+                    formatter_class=argparse.RawDescriptionHelpFormatter)
     from . import building  # track-cosim build and --version
 
     parser.add_argument("--version", action="version", version=f"%(prog)s {building.version()}")
     commands = parser.add_subparsers(dest="command", required=True)
     run = commands.add_parser("run", help="run a scenario, write CSV and PNG")
     run.add_argument("scenario", help="a scenario name (track-cosim list) or a scenario file")
-    run.add_argument("--step", type=float, help="communication step [s] (default: the scenario's)")
-    run.add_argument("--stop", type=float, help="stop time [s] (default: the scenario's)")
+    run.add_argument("--step", type=_field("step"), help="communication step [s] (default: the scenario's)")
+    run.add_argument("--stop", type=_field("stop_time"), help="stop time [s] (default: the scenario's)")
     run.add_argument("--set", type=_assignment, action="append", default=[], metavar="NAME=VALUE",
-                     help="override a parameter, e.g. --set chassis.m=14000 (repeatable)")
+                     help=SET_HELP)
     run.add_argument("--out", type=Path, default=Path("results"), help="output folder (default: results/)")
     run.add_argument("--ssp", type=Path, help="system file (default: DIST/<the scenario's system>.ssp)")
     run.add_argument("--dist", type=Path, default=DEFAULT_DIST, help=DIST_HELP)
     run.set_defaults(handler=_run)
     steady = commands.add_parser("steady", help="every stationary turn of the whole vehicle at a speed (Jakobsson), "
                                  "with its stability")
-    steady.add_argument("--speed", type=float, required=True, help="forward speed of the CG [m/s]")
+    steady.add_argument("--speed", type=_finite, required=True, help="forward speed of the CG [m/s]")
     given = steady.add_mutually_exclusive_group()
-    given.add_argument("--ratio", type=float, help="outer/inner belt-speed ratio (default: the Cletrac's "
+    given.add_argument("--ratio", type=_finite, help="outer/inner belt-speed ratio (default: the Cletrac's "
                        "full-brake ratio (1+U_p)/(1-U_p))")
-    given.add_argument("--radius", type=float, help="radius of the CG path [m]")
+    given.add_argument("--radius", type=_finite, help="radius of the CG path [m]")
     steady.add_argument("--brake", choices=("left", "right"), default="left",
                         help="the held (inner) brake: left turn or right turn (default: left)")
     steady.add_argument("--set", type=_assignment, action="append", default=[], metavar="NAME=VALUE",
-                        help="override a parameter, e.g. --set chassis.m=14000 (repeatable)")
+                        help="a vehicle parameter, e.g. --set chassis.m=14000 or tracks.mu_T=0.5 (repeatable; "
+                        "chassis, tracks and transmission: those 'track-cosim variables' marks steady)")
     steady.set_defaults(handler=_steady)
     reporting = commands.add_parser("report", help="run every verification manoeuvre, write DIR/index.html")
     reporting.add_argument("--out", type=Path, default=Path("report"), help="output folder (default: report/)")
@@ -213,8 +342,24 @@ def main(argv=None) -> int:
     building.add_arguments(builder).set_defaults(handler=building.command)
     listing = commands.add_parser("list", help="list the scenarios")
     listing.set_defaults(handler=_list)
+    variables = commands.add_parser("variables", help="list every name --set and --grid take, with unit, start "
+                                    "value, range and description")
+    variables.add_argument("scenario", nargs="?", help="a scenario (its system and start values; default: "
+                           "the TrackedVehicle system)")
+    variables.set_defaults(handler=_variables)
     args = parser.parse_args(argv)
-    return args.handler(args)
+    try:
+        return args.handler(args)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:  # the reader of the output went away (track-cosim ... | head)
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141
+    except settings.SettingError as problem:
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

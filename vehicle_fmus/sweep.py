@@ -87,9 +87,11 @@ import json
 import math
 import os
 import re
+import signal
 import socket
 import sys
 import tempfile
+import threading
 import time
 import uuid
 from dataclasses import asdict, dataclass, field, replace
@@ -462,9 +464,17 @@ def local_cluster(workers: int | None = None):
     """A Dask LocalCluster on 127.0.0.1: ``workers`` processes (default: one per core), one thread each."""
     from distributed import LocalCluster
 
-    return LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                        host="127.0.0.1", dashboard_address="127.0.0.1:0",
-                        worker_dashboard_address="127.0.0.1:0", silence_logs=40)
+    # the worker processes start with Ctrl-C ignored: a terminal's Ctrl-C reaches the whole process
+    # group, and the client alone stops the sweep (the workers would print a traceback each)
+    ignoring = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if ignoring else None
+    try:
+        return LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
+                            host="127.0.0.1", dashboard_address="127.0.0.1:0",
+                            worker_dashboard_address="127.0.0.1:0", silence_logs=40)
+    finally:
+        if ignoring:
+            signal.signal(signal.SIGINT, previous)
 
 
 def check_names(ssp: Path, scenario: Scenario, points: list[dict]) -> None:

@@ -1,0 +1,217 @@
+"""The ``track-cosim`` command line in a subprocess: one grammar for --set, one line per error, exit codes.
+
+Exit codes (README, ``track-cosim --help``): 0 done, 1 the run failed,
+2 a usage error, 130 interrupted.  A user error is one line on stderr and
+never a traceback.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def dist(built_fmus) -> Path:
+    return built_fmus["TrackedVehicle"].parent
+
+
+def cli(*args: str, cwd: Path = ROOT, timeout: float = 300) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "vehicle_fmus", *map(str, args)], cwd=cwd, capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def one_error(done: subprocess.CompletedProcess, code: int, *words: str) -> str:
+    """The single stderr line of a refused command, checked for the exit code and ``words``."""
+    lines = [line for line in done.stderr.replace("\r", "\n").splitlines() if line.strip()]
+    assert "Traceback" not in done.stderr
+    assert done.returncode == code, done.stderr
+    assert len(lines) == 1, done.stderr
+    for word in words:
+        assert word in lines[0], lines[0]
+    return lines[0]
+
+
+def first_row(path: Path) -> dict[str, float]:
+    with open(path) as handle:
+        reader = csv.reader(handle)
+        names = next(reader)
+        return dict(zip(names, map(float, next(reader))))
+
+
+# ---- 1. steady applies every setting or refuses it ------------------------------------------------
+def test_steady_applies_a_setting_of_both_tracks():
+    default = cli("steady", "--speed", "2")
+    slippery = cli("steady", "--speed", "2", "--set", "tracks.mu_T=0.4")
+    assert default.returncode == slippery.returncode == 0
+    assert slippery.stdout != default.stdout  # mu_T of both tracks reaches the stationary solver
+
+
+@pytest.mark.parametrize("setting, words", [
+    ("chassis.mass=1", ("error: instance chassis has no settable variable 'mass'", "did you mean chassis.m")),
+    ("foo.bar=1", ("error: unknown name 'foo.bar'", "track-cosim variables")),
+    ("track_left.alpha=0", ("equal tracks", "tracks.alpha")),
+    ("chassis.u_start=2", ("the stationary solver does not use it",)),
+    ("transmission.U_p=1.5", ("outside its range [0.001, 0.999]",)),
+])
+def test_steady_refuses_a_setting_it_cannot_use(setting, words):
+    one_error(cli("steady", "--speed", "4", "--set", setting), 2, *words)
+
+
+def test_steady_applies_a_setting_on_both_tracks_one_by_one():
+    both = cli("steady", "--speed", "2", "--set", "tracks.alpha=0")
+    each = cli("steady", "--speed", "2", "--set", "track_left.alpha=0", "--set", "track_right.alpha=0")
+    assert both.returncode == each.returncode == 0 and both.stdout == each.stdout
+    assert both.stdout != cli("steady", "--speed", "2").stdout
+
+
+# ---- 2. run takes the same names as sweep ---------------------------------------------------------
+def test_run_takes_scenario_fields_and_both_tracks(dist, tmp_path):
+    done = cli("run", "brake-steer", "--dist", dist, "--out", tmp_path, "--set", "speed=3", "--set", "k_b=1.5",
+               "--set", "tracks.mu_L=0.65", "--set", "stop=0.2", "--set", "step=0.05")
+    assert done.returncode == 0, done.stderr
+    row = first_row(tmp_path / "brake-steer.csv")
+    assert row["chassis.u"] == pytest.approx(3.0)
+    with open(tmp_path / "brake-steer.csv") as handle:
+        times = [line.split(",")[0] for line in handle][1:]
+    assert [float(t) for t in times] == pytest.approx([0.0, 0.05, 0.1, 0.15, 0.2])
+
+
+def test_run_holds_a_set_input_instead_of_the_scenario_signal(dist, tmp_path):
+    done = cli("run", "straight", "--dist", dist, "--out", tmp_path, "--stop", "0.5", "--set",
+               "transmission.M_engine=400")
+    assert done.returncode == 0, done.stderr
+    with open(tmp_path / "straight.csv") as handle:
+        rows = list(csv.DictReader(handle))
+    assert float(rows[-1]["chassis.u"]) > float(rows[0]["chassis.u"]) + 1e-3  # the engine torque drives it
+
+
+# ---- 3. user errors: no traceback, one line, exit 2 ------------------------------------------------
+@pytest.mark.parametrize("arguments, words", [
+    (("run", "brake-steer", "--set", "track_left.n=2.5"), ("track_left.n = 2.5", "whole number")),
+    (("run", "straight", "--set", "track_left.n=2.5"), ("track_left.n = 2.5", "whole number")),
+    (("run", "straight", "--stop", "nan"), ("--stop", "not a finite number")),
+    (("run", "straight", "--step", "nan"), ("--step", "not a finite number")),
+    (("run", "straight", "--step", "0"), ("--step", "outside its range")),
+    (("run", "brake-steer", "--set", "chassis.m=nan"), ("chassis.m", "not a finite number")),
+    (("run", "straight", "--set", "chassis.F_L_left=1"), ("connected to track_left.F_L",)),
+    (("run", "straight", "--set", "k_b=2"), ("no brake-steer manoeuvre",)),
+    (("run", "straight", "--set", "chassis.m"), ("--set takes NAME=VALUE",)),
+    (("sweep", "brake-steer", "--grid", "speed=-1,0"), ("forward speed > 0",)),
+    (("sweep", "brake-steer", "--grid", "chassis.mass=1,2"), ("did you mean chassis.m",)),
+    (("sweep", "brake-steer"), ("--grid",)),
+    (("sweep",), ("a scenario is needed",)),
+    (("steady", "--speed", "nan"), ("--speed",)),
+])
+def test_a_usage_error_is_one_line_and_exit_2(dist, tmp_path, arguments, words):
+    line = one_error(cli(*arguments, *(("--dist", dist, "--out", tmp_path / "out") if arguments[0] in
+                                       ("run", "sweep") else ())), 2, *words)
+    assert "stationary" not in line or "sweep" in arguments or "steady" in arguments
+
+
+def test_a_typo_is_quoted_once_with_suggestions(dist, tmp_path):
+    line = one_error(cli("run", "straight", "--dist", dist, "--out", tmp_path, "--set", "chassis.mass=1"), 2)
+    assert line.startswith("error: instance chassis") and '"' not in line
+    assert "did you mean chassis.m" in line
+
+
+def test_out_naming_a_file_and_ssp_naming_a_non_zip_are_refused(dist, tmp_path):
+    existing = tmp_path / "taken"
+    existing.write_text("a file\n")
+    one_error(cli("run", "straight", "--dist", dist, "--out", existing), 2, "a file of that name exists")
+    one_error(cli("run", "straight", "--ssp", existing, "--out", tmp_path), 2, "not an SSP system file")
+    one_error(cli("sweep", "straight", "--ssp", existing, "--grid", "speed=1,2", "--out", tmp_path), 2,
+              "not an SSP system file")
+
+
+def test_a_broken_scenario_file_is_named(dist, tmp_path):
+    broken = tmp_path / "broken.toml"
+    broken.write_text('description = "no closing quote\nstop_time = 1\n')
+    one_error(cli("run", broken, "--dist", dist, "--out", tmp_path), 2, str(broken), "not valid TOML")
+
+
+def test_output_into_a_closed_pipe_is_no_traceback():
+    """As ``track-cosim steady --speed 4 | head -3``, with the reader gone before the first line is written."""
+    process = subprocess.Popen([sys.executable, "-m", "vehicle_fmus", "steady", "--speed", "4"], cwd=ROOT,
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    process.stdout.close()  # the reader goes away (head has its lines)
+    stderr = process.stderr.read()
+    assert process.wait(timeout=120) == 141
+    assert "Traceback" not in stderr and stderr.strip() == ""
+
+
+def test_variables_lists_every_name_with_unit_start_and_range():
+    done = cli("variables", "brake-steer")
+    assert done.returncode == 0 and "Traceback" not in done.stderr
+    lines = {line.split()[0]: line for line in done.stdout.splitlines()[2:]}
+    assert {"speed", "brake_steer.k_b", "step", "stop_time", "tracks.mu_T", "chassis.m", "track_left.n",
+            "transmission.U_p", "transmission.M_brake_left"} <= set(lines)
+    assert lines["chassis.m"].split()[1:4] == ["kg", "12000", "[1,"]
+    assert "whole [2, 20]" in lines["tracks.n"] and "steady" in lines["tracks.n"]
+    assert lines["speed"].split()[2] == "4"  # the scenario's start speed
+    assert "chassis.F_L_left" not in lines  # a connected input is not settable
+    driver = cli("variables", "speed-hold").stdout
+    assert "driver.K_p" in driver and "transmission.M_engine " not in driver  # the driver sets it
+
+
+def test_help_states_the_exit_codes():
+    done = cli("--help")
+    assert done.returncode == 0
+    assert all(code in done.stdout for code in ("130", "usage error", "the run failed"))
+
+
+# ---- 4. Ctrl-C ------------------------------------------------------------------------------------
+def _interrupt_when(process: subprocess.Popen, ready, group: bool = False, limit: float = 120.0) -> tuple[str, str]:
+    deadline = time.monotonic() + limit
+    while not ready():
+        assert process.poll() is None, process.communicate()
+        assert time.monotonic() < deadline, "never got ready"
+        time.sleep(0.1)
+    (os.killpg if group else os.kill)(process.pid, signal.SIGINT)
+    return process.communicate(timeout=120)
+
+
+def test_ctrl_c_stops_a_run_and_keeps_what_it_computed(dist, tmp_path):
+    process = subprocess.Popen([sys.executable, "-m", "vehicle_fmus", "run", "brake-steer", "--dist", str(dist),
+                                "--out", str(tmp_path), "--step", "0.001", "--stop", "500"], cwd=ROOT,
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    started = time.monotonic()
+    _, stderr = _interrupt_when(process, lambda: time.monotonic() - started > 4.0)
+    assert process.returncode == 130 and "Traceback" not in stderr
+    last = [line for line in stderr.replace("\r", "\n").splitlines() if line.strip()][-1]
+    assert last.startswith("interrupted at t = ") and "of 500 s" in last
+    stopped_at = float(last.split("t = ")[1].split()[0])
+    assert 0.0 < stopped_at < 500.0
+    with open(tmp_path / "brake-steer.csv") as handle:
+        rows = list(csv.reader(handle))
+    assert float(rows[-1][0]) == pytest.approx(stopped_at, abs=1e-6)
+    assert (tmp_path / "brake-steer.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize("group", [False, True], ids=["the client", "the process group (a terminal's Ctrl-C)"])
+def test_ctrl_c_stops_a_sweep_says_what_is_saved_and_a_rerun_resumes(dist, tmp_path, group):
+    from vehicle_fmus.sweep import read_table
+
+    command = [sys.executable, "-m", "vehicle_fmus", "sweep", "brake-steer", "--dist", str(dist), "--workers", "2",
+               "--grid", "speed=3:5:30", "--set", "step=0.002", "--set", "stop=4", "--out", str(tmp_path)]
+    process = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               start_new_session=True)
+    _, stderr = _interrupt_when(process, lambda: (tmp_path / "sweep.parquet").is_file(), group)
+    assert process.returncode == 130 and "Traceback" not in stderr
+    last = [line for line in stderr.replace("\r", "\n").splitlines() if line.strip()][-1]
+    saved = len(read_table(tmp_path))
+    assert 1 <= saved < 30
+    assert last.startswith(f"interrupted: {saved} points saved in ") and "again to resume" in last
+    assert all(row["status"] == "ok" for row in read_table(tmp_path))
+    resumed = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert resumed.returncode == 0, resumed.stderr
+    assert f"30 points: {saved} already done, {30 - saved} run now" in resumed.stdout

@@ -626,8 +626,8 @@ def slope_turns(dist: Path, out: Path, slope: float = math.radians(10.0), speed:
     ax_path.set(xlabel="X [m]", ylabel="Y [m] (downhill: +Y)", aspect="equal",
                 title=f"Turning on a {math.degrees(slope):.0f} degree side slope at {speed:g} m/s")
     ax_yaw.set(xlabel="time [s]", ylabel="|yaw rate| [rad/s]", title="Yaw rate")
-    for ax in (ax_path, ax_yaw):
-        ax.legend(fontsize=8)
+    ax_path.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.12))  # below: the paths fill the axes
+    ax_yaw.legend(fontsize=8)
     figure.tight_layout()
     path = out / "slope.png"
     figure.savefig(path, dpi=100)

@@ -1,4 +1,4 @@
-"""FMI calls in orders the standard forbids, on every FMU, through fmpy (issue 8, item 2).
+"""FMI calls in orders the standard forbids, on every FMU, through fmpy.
 
 For each state an instance can be brought into (instantiated,
 initializationMode, stepComplete, terminated, error) every call of the FMI 2.0

@@ -1,4 +1,4 @@
-"""Reference results in the FMI Cross-Check layout (issue 5, item 4).
+"""Reference results in the FMI Cross-Check layout.
 
 build.py writes ``<model>_ref.csv``, ``<model>_in.csv`` and ``<model>_ref.opt``
 beside every FMU.  Here fmpy -- an importer that knows nothing of this

@@ -1,4 +1,4 @@
-"""FMU state get/set and serialisation on every FMU, through fmpy (issue 8, item 3).
+"""FMU state get/set and serialisation on every FMU, through fmpy.
 
 A run restored from the state taken at t = 2 s continues bit for bit like the
 original, in the same instance (fmi2SetFMUstate) and in other instances after

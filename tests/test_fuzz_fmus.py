@@ -1,4 +1,4 @@
-"""Hostile inputs through fmpy on every FMU of the project (issue 8, item 1), with hypothesis.
+"""Hostile inputs through fmpy on every FMU of the project, with hypothesis.
 
 Each hypothesis example is one *input case* on one FMU: parameters and inputs
 set before initialisation (random, or hostile: NaN, +-inf, 1e300, the largest

@@ -1,4 +1,4 @@
-"""Interoperability: compliance checkers and third-party masters (issue 5, items 1 and 2).
+"""Interoperability: compliance checkers and third-party masters.
 
 Every FMU that build.py writes must
 
@@ -46,7 +46,7 @@ def _fmutool() -> str:
 
 
 # --------------------------------------------------------------------------
-# Item 1: compliance of every FMU
+# Compliance of every FMU
 # --------------------------------------------------------------------------
 
 
@@ -186,7 +186,7 @@ def test_serialized_state_continues_bit_for_bit_in_a_second_instance(identifier,
 
 
 # --------------------------------------------------------------------------
-# Item 2: third-party masters run the same system file
+# Third-party masters run the same system file
 # --------------------------------------------------------------------------
 
 THIRD_PARTY_STEP = 2.5e-4

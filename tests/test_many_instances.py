@@ -1,4 +1,4 @@
-"""Many instances of the track FMU in one process, through fmpy (issue 8, item 5).
+"""Many instances of the track FMU in one process, through fmpy.
 
 - 50 instances with different parameters and inputs, stepped in lockstep,
   each give exactly (bit for bit) what one instance alone gives with the same

@@ -1,4 +1,4 @@
-"""An FMU that fails by itself mid-run stops the master cleanly (issue 8, item 4).
+"""An FMU that fails by itself mid-run stops the master cleanly.
 
 The test double ``tests/fault_fmu`` (FaultInjector) is built with
 :func:`fmu_kit.packaging.build_fmu` like the real FMUs (same shim, same

@@ -28,6 +28,7 @@ PLAIN = ("fmu_kit", "track_fmu", "vehicle_fmus", "pythonfmu")
 BUILD_TIME = ("fmu_kit.packaging", "fmu_kit.shim", "fmu_kit.host", "fmu_kit.model_description",
               "fmu_kit.renaming", "fmu_kit.compiling", "track_fmu.verify", "vehicle_fmus.cli",
               "vehicle_fmus.sweep", "vehicle_fmus.master", "vehicle_fmus.bench", "vehicle_fmus.ssp",
+              "vehicle_fmus.building",
               "pythonfmu.csvbuilder", "pythonfmu.deploy", "pythonfmu.__main__")
 
 

@@ -153,7 +153,7 @@ def main(argv=None) -> int:
     parser.add_argument("--out", type=Path, default=Path("results"))
     args = parser.parse_args(argv)
     if not args.fmu.is_file():
-        print(f"error: no FMU at {args.fmu}; run 'python build.py' first", file=sys.stderr)
+        print(f"error: no FMU at {args.fmu}; build it with 'track-cosim build' (or 'python build.py' in a clone)", file=sys.stderr)
         return 2
     for line in run(args.fmu, args.out):
         print(line)

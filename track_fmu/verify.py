@@ -94,6 +94,7 @@ def run(fmu_path: Path, out_dir: Path) -> list[str]:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MultipleLocator
 
     out_dir.mkdir(parents=True, exist_ok=True)
     with FmuFile(fmu_path) as fmu:
@@ -122,25 +123,32 @@ def run(fmu_path: Path, out_dir: Path) -> list[str]:
         f"(eq. 3.17); deviation {step_error:.2e} (relative)",
     ]
 
-    figure, (ax_spin, ax_slide, ax_step) = plt.subplots(1, 3, figsize=(15, 4.5))
+    figure = plt.figure(figsize=(15, 6))
+    grid = figure.add_gridspec(2, 3)
+    ax_spin, ax_slide = figure.add_subplot(grid[:, 0]), figure.add_subplot(grid[:, 1])
+    ax_step = figure.add_subplot(grid[0, 2])
+    ax_belt = figure.add_subplot(grid[1, 2], sharex=ax_step)
     ax_spin.plot(omegas, moments / 1e3, label="TrackModule FMU")
     ax_spin.axhline(-plateau / 1e3, color="k", ls="--", lw=0.8, label=r"$\mp\mu_T G L (n+1)/(4n)$")
     ax_spin.axhline(plateau / 1e3, color="k", ls="--", lw=0.8)
     ax_spin.set(xlabel=r"yaw rate $\omega_z$ [rad/s]", ylabel=r"$M_z$ [kN m]", title="Pure spin about C")
-    ax_spin.legend()
+    ax_spin.xaxis.set_major_locator(MultipleLocator(0.5))
+    ax_spin.legend(loc="center right")
     ax_slide.plot(-forces[:, 0] / LOAD, -forces[:, 1] / LOAD, "o", ms=3, label="TrackModule FMU")
     ax_slide.plot(-expected[:, 0] / LOAD, -expected[:, 1] / LOAD, "k-", lw=0.8,
                   label=r"$(\mu_L\cos\theta, \mu_T\sin\theta)$")
-    ax_slide.set(xlabel=r"$-F_L/G$", ylabel=r"$-F_T/G$", title="Anisotropic friction (eq. 3.3)",
+    ax_slide.set(xlabel=r"$-F_L/G$ [-]", ylabel=r"$-F_T/G$ [-]", title="Anisotropic friction (eq. 3.3)",
                  aspect="equal")
-    ax_slide.legend(loc="lower right")
+    ax_slide.legend(loc="center")  # inside the ellipse, where there are no points
     ax_step.plot(history[:, 0], history[:, 3] * diameter / 2, label=r"$F_L D/2$")
     ax_step.plot(history[:, 0], history[:, 1], "k--", lw=0.8, label=r"$\tau_{drive}$")
-    ax_step.set(xlabel="time [s]", ylabel="torque [N m]", title="Torque step at 4 m/s (eq. 3.17)")
-    ax_belt = ax_step.twinx()
-    ax_belt.plot(history[:, 0], history[:, 2], color="tab:red", lw=0.8)
-    ax_belt.set_ylabel("belt speed [m/s]", color="tab:red")
+    ax_step.set(ylabel="torque [N m]", title="Torque step at 4 m/s (eq. 3.17)")
+    ax_step.tick_params(labelbottom=False)
     ax_step.legend(loc="center right")
+    ax_belt.plot(history[:, 0], (history[:, 2] - history[0, 2]) * 1e3, color="tab:red",
+                 label="belt speed")
+    ax_belt.set(xlabel="time [s]", ylabel=f"belt speed - {history[0, 2]:g} m/s [mm/s]")
+    ax_belt.legend(loc="center right")
     figure.tight_layout()
     figure.savefig(out_dir / "track_verification.png", dpi=110)
     plt.close(figure)

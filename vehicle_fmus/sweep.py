@@ -668,11 +668,33 @@ def stability_map(rows: list[dict], x: str, y: str | None, scenario: Scenario, p
     return path
 
 
+def _path_frame(settled, reach: float = 1.0):
+    """The box (x0, y0, x1, y1) a family's path panel is scaled to: the settled paths' box grown
+    by ``reach`` times its span on each side, or None (every path) when nothing settled.  The
+    unsettled paths inside it count for the limits, the others are drawn clipped: runs that
+    escape straight would otherwise shrink the settled circles to dots."""
+    if not settled:
+        return None
+    x0 = min(X.min() for X, _ in settled)
+    x1 = max(X.max() for X, _ in settled)
+    y0 = min(Y.min() for _, Y in settled)
+    y1 = max(Y.max() for _, Y in settled)
+    margin = reach * max(x1 - x0, y1 - y0, 1.0)
+    return (x0 - margin, y0 - margin, x1 + margin, y1 + margin)
+
+
+def _inside(frame, X, Y) -> bool:
+    x0, y0, x1, y1 = frame
+    return bool(X.min() >= x0 and X.max() <= x1 and Y.min() >= y0 and Y.max() <= y1)
+
+
 def family_overlays(rows: list[dict], x: str, y: str | None, out: Path, path: Path,
                     max_families: int = 4) -> Path:
     """Trajectory, yaw rate and speed of every point: one column per family (value of ``y``),
     coloured by ``x``; dashed where the point did not settle."""
     import pyarrow.parquet as pq
+
+    from matplotlib.lines import Line2D
 
     plt = _pyplot()
     levels = sorted({row[y] for row in rows}) if y else [None]
@@ -686,16 +708,28 @@ def family_overlays(rows: list[dict], x: str, y: str | None, out: Path, path: Pa
         family = sorted((row for row in rows if (y is None or row[y] == level) and row.get("series")),
                         key=lambda row: row[x])
         path_ax, yaw_ax, speed_ax = panels[:, column]
+        series = []
         for row in family:
             data = pq.read_table(Path(out) / row["series"],
                                  columns=["time", "chassis.X", "chassis.Y", "chassis.r", "chassis.speed"])
-            t, X, Y, r, u = (data.column(k).to_numpy() for k in data.column_names)
+            series.append((row, *(data.column(k).to_numpy() for k in data.column_names)))
+        framed = _path_frame([(X, Y) for row, _, X, Y, _, _ in series if row.get("settled")])
+        left = 0
+        for row, t, X, Y, r, u in series:
             style = dict(color=colours(xs.index(row[x]) / max(1, len(xs) - 1)), lw=1.0,
                          ls="-" if row.get("settled") else "--")
-            path_ax.plot(X, Y, **style)
+            inside = framed is None or _inside(framed, X, Y)
+            left += not inside
+            if inside:
+                path_ax.plot(X, Y, **style)
+            else:  # drawn, clipped, but left out of the data limits
+                path_ax.add_artist(Line2D(X, Y, **style))
             yaw_ax.plot(t, r, **style)
             speed_ax.plot(t, u, **style)
-        path_ax.set(title=f"{_short(y)} = {level:g}" if y else "", xlabel="X [m]")
+        title = f"{_short(y)} = {level:g}" if y else ""
+        if left:
+            title += f"\n({left} run{'s' if left > 1 else ''} leave{'' if left > 1 else 's'} the panel)"
+        path_ax.set(title=title, xlabel="X [m]")
         path_ax.set_aspect("equal", adjustable="datalim")
         yaw_ax.set(xlabel="time [s]")
         speed_ax.set(xlabel="time [s]")

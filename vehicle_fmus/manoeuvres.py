@@ -33,6 +33,7 @@ import numpy as np
 
 from . import metrics
 from .master import Result
+from .plots import equal_path_axes
 from .scenario import Scenario, load, run_scenario, run_scenarios
 from .driver import DriverParameters
 from .stationary import (SteadyTurn, Stability, critical_speed, curve_branches, stability, stationary_curve,
@@ -118,21 +119,25 @@ def _family_figure(out: Path, name: str, title: str, runs: list[FamilyRun]) -> P
     plt = _plt()
     figure, axes = plt.subplots(2, 2, figsize=(12, 8))
     ax_path, ax_yaw, ax_speed, ax_drum = axes.ravel()
-    for run in runs:
-        c = run.result.column
-        ax_path.plot(c("chassis.X"), c("chassis.Y"), label=run.label)
-        ax_yaw.plot(c("time"), c("chassis.r"), label=run.label)
-        ax_speed.plot(c("time"), c("chassis.u"), label=f"u, {run.label}")
-        ax_speed.plot(c("time"), c("chassis.v"), ":", color=ax_speed.lines[-1].get_color())
-        ax_drum.plot(c("time"), c("transmission.omega_brake_left"), label=run.label)
-    ax_path.set(xlabel="X [m]", ylabel="Y [m]", title="Trajectory of the CG", aspect="equal")
+    # Runs that coincide (k_b = 3 and 5 both hold the drum at once) stay visible: the earlier
+    # runs are drawn wider, under the later ones.
+    widths = np.linspace(3.0, 1.0, len(runs)) if len(runs) > 1 else [1.5]
+    for k, (run, lw) in enumerate(zip(runs, widths)):
+        c, colour = run.result.column, f"C{k}"
+        ax_path.plot(c("chassis.X"), c("chassis.Y"), color=colour, lw=lw, label=run.label)
+        ax_yaw.plot(c("time"), c("chassis.r"), color=colour, lw=lw)
+        ax_speed.plot(c("time"), c("chassis.u"), color=colour, lw=lw)
+        ax_speed.plot(c("time"), c("chassis.v"), ":", color=colour, lw=lw)
+        ax_drum.plot(c("time"), c("transmission.omega_brake_left"), color=colour, lw=lw)
+    ax_path.set(xlabel="X [m]", ylabel="Y [m]", title="Trajectory of the CG")
+    equal_path_axes(ax_path)
     ax_yaw.set(xlabel="time [s]", ylabel="yaw rate r [rad/s]", title="Yaw rate")
     ax_speed.set(xlabel="time [s]", ylabel="u (solid), v (dotted) [m/s]", title="Forward and lateral speed")
     ax_drum.set(xlabel="time [s]", ylabel="left drum speed [rad/s]", title="Inner brake drum")
-    for ax in (ax_path, ax_yaw, ax_drum):
-        ax.legend(fontsize=8)
     figure.suptitle(title)
-    figure.tight_layout()
+    # one legend for the four panels, below them, off the data
+    figure.legend(*ax_path.get_legend_handles_labels(), loc="lower center", ncol=len(runs), fontsize=9)
+    figure.tight_layout(rect=(0, 0.05, 1, 1))
     path = out / f"{name}.png"
     figure.savefig(path, dpi=100)
     plt.close(figure)
@@ -354,6 +359,12 @@ def step_study(dist: Path, out: Path, steps=(1e-4, 2e-4, 5e-4, 1e-3, 2e-3, 5e-3,
                title="Convergence of the yaw rate (report Fig. 6.6)")
     ax_cpu.loglog(steps, cpu_times, "o-")
     ax_cpu.set(xlabel="communication step [s]", ylabel="CPU time [s]", title="CPU time (report Fig. 6.7)")
+    from matplotlib.ticker import FuncFormatter
+
+    # 0.2, 1, 2: not 2 x 10^-1, 10^0, 2 x 10^0; minor labels at 2 and 5 times a power of ten only
+    ax_cpu.yaxis.set_major_formatter(FuncFormatter(lambda value, _: f"{value:g}"))
+    ax_cpu.yaxis.set_minor_formatter(FuncFormatter(
+        lambda value, _: f"{value:g}" if f"{value:.0e}"[0] in "25" else ""))
     figure.tight_layout()
     path = out / "step-study.png"
     figure.savefig(path, dpi=100)
@@ -572,7 +583,8 @@ def _map_figure(result: StationaryMap) -> Path:
     ax_zoom.annotate(f"critical speed {critical:.3f} m/s:\nthe top of U reaches {result.ratio:g}",
                      xy=(r_top, u_top), xytext=(r_top - 0.2, u_top + 0.12), fontsize=9,
                      arrowprops={"arrowstyle": "->"})
-    ax_all.text(1.48, result.ratio - 0.03, f"U = {result.ratio:g} (inner drum held)", fontsize=9, va="top")
+    ax_all.text(0.98, result.ratio - 0.03, f"U = {result.ratio:g} (inner drum held)", fontsize=9, va="top",
+                ha="right", transform=ax_all.get_yaxis_transform())
     ax_all.set(xlabel="yaw rate r [rad/s]", ylabel="belt-speed ratio U (outer/inner)", ylim=(1.0, 4.2),
                title="Every stationary turn at each speed")
     ax_zoom.set(xlabel="yaw rate r [rad/s]", ylabel="belt-speed ratio U (outer/inner)",

@@ -4,8 +4,10 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 PYTHON="${PYTHON:-python3}"
 # ecos (PyPI ecospy, a test tool) links Intel TBB: Debian's libtbb12, installed when missing.
+# Each apt-get install is announced on stderr first, one line per package with the reason.
 if ! { ldconfig -p 2> /dev/null || /sbin/ldconfig -p 2> /dev/null || true; } | grep 'libtbb\.so\.12' > /dev/null; then
     if [ "$(id -u)" = 0 ] && command -v apt-get > /dev/null; then
+        echo "setup.sh: apt-get install libtbb12 (Intel TBB): ecos, a test tool, links libtbb.so.12, which is missing" >&2
         apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libtbb12 > /dev/null
     else
         echo "setup.sh: libtbb.so.12 is missing; install Debian's libtbb12 (root) for the ecos tests" >&2
@@ -16,6 +18,8 @@ fi
 PYV="$("$PYTHON" -c 'import sys; print("%d.%d" % sys.version_info[:2])')"
 if [ ! -x "/usr/bin/python$PYV" ] || ! ls /usr/lib/*/"libpython$PYV.so.1.0" > /dev/null 2>&1; then
     if [ "$(id -u)" = 0 ] && command -v apt-get > /dev/null; then
+        echo "setup.sh: apt-get install python$PYV: the portability tests run the FMUs on the system's /usr/bin/python$PYV" >&2
+        echo "setup.sh: apt-get install libpython$PYV: the FMUs' binary loads the system's libpython$PYV.so.1.0 in those tests" >&2
         apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "python$PYV" "libpython$PYV" > /dev/null
     else
         echo "setup.sh: /usr/bin/python$PYV or libpython$PYV is missing; install Debian's python$PYV and libpython$PYV (root) for the portability tests" >&2

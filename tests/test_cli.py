@@ -44,7 +44,7 @@ def one_error(done: subprocess.CompletedProcess, code: int, *words: str) -> str:
 def first_row(path: Path) -> dict[str, float]:
     with open(path) as handle:
         reader = csv.reader(handle)
-        names = next(reader)
+        names, _units = next(reader), next(reader)
         return dict(zip(names, map(float, next(reader))))
 
 
@@ -82,7 +82,7 @@ def test_run_takes_scenario_fields_and_both_tracks(dist, tmp_path):
     row = first_row(tmp_path / "brake-steer.csv")
     assert row["chassis.u"] == pytest.approx(3.0)
     with open(tmp_path / "brake-steer.csv") as handle:
-        times = [line.split(",")[0] for line in handle][1:]
+        times = [line.split(",")[0] for line in handle][2:]  # after the names and the units
     assert [float(t) for t in times] == pytest.approx([0.0, 0.05, 0.1, 0.15, 0.2])
 
 
@@ -91,7 +91,7 @@ def test_run_holds_a_set_input_instead_of_the_scenario_signal(dist, tmp_path):
                "transmission.M_engine=400")
     assert done.returncode == 0, done.stderr
     with open(tmp_path / "straight.csv") as handle:
-        rows = list(csv.DictReader(handle))
+        rows = list(csv.DictReader(handle))[1:]  # the first is the units
     assert float(rows[-1]["chassis.u"]) > float(rows[0]["chassis.u"]) + 1e-3  # the engine torque drives it
 
 

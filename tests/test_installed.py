@@ -100,7 +100,7 @@ def _mode(path: Path) -> int:
 
 def _csv_rows(path: Path) -> tuple[list[str], list[list[float]]]:
     with path.open(newline="") as file:
-        header, *rows = list(csv.reader(file))
+        header, _units, *rows = list(csv.reader(file))
     return header, [[float(x) for x in row] for row in rows]
 
 

@@ -127,7 +127,7 @@ def test_the_cli_writes_the_rows_before_the_failure_and_exits_non_zero(faulty_ss
     assert "instance faulty" in err and "t = 0.3 s" in err and "injected fault" in err, err
     csv = out / "faulty.csv"
     header = csv.read_text().splitlines()[0].split(",")
-    rows = np.loadtxt(csv, delimiter=",", skiprows=1)
+    rows = np.loadtxt(csv, delimiter=",", skiprows=2)  # after the names and the units
     assert header[0] == "time" and "faulty.t" in header
     assert len(rows) == round(FAIL_TIME / STEP) + 1
     assert rows[-1, 0] == pytest.approx(FAIL_TIME, abs=1e-12)

@@ -120,7 +120,7 @@ def test_a_failing_fmu_input_stops_the_run_naming_instance_variable_and_time(ssp
     err = capsys.readouterr().err
     assert code == 1
     assert "instance transmission" in err and "M_engine" in err and "t = 0.3 s" in err and "nan" in err
-    rows = np.loadtxt(tmp_path / "out" / "failing.csv", delimiter=",", skiprows=1)
+    rows = np.loadtxt(tmp_path / "out" / "failing.csv", delimiter=",", skiprows=2)  # names, units
     assert rows[-1, 0] == pytest.approx(0.29) and len(rows) == 30  # every step before the failure
 
 

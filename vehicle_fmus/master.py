@@ -19,8 +19,13 @@ master: the FMUs exchange their stiff signals with their step derivatives and
 integrate linearly implicitly (docs/coupling.md), so a plain zero-order hold
 is enough here and in any other master.
 
-Every output of every instance is recorded at every communication point (or
-every ``output_interval``).  A failing FMU call stops the run with a
+What is recorded is chosen before the run, and only that is kept (the memory
+of a long run at a small step is the record): every output of every instance
+by default, or those ``outputs`` names and glob patterns select
+(:func:`match_outputs`: ``chassis.*``, ``track_*.F_L``), at every
+communication point or every ``output_interval`` (a whole number of steps).
+Each column's unit is the one the FMU's model description declares
+(:attr:`Result.units`; ``time`` is in s).  A failing FMU call stops the run with a
 :class:`CosimulationError` naming the instance, the call, the variables and the
 time, and carrying the rows computed so far; a KeyboardInterrupt raised
 between FMU calls (by a progress callback) stops it with :class:`Interrupted`,
@@ -30,12 +35,13 @@ which carries them too.
 from __future__ import annotations
 
 import ctypes
+import fnmatch
 import math
 import operator
 import shutil
 from collections import defaultdict
 from pathlib import Path
-from typing import Callable, NamedTuple
+from typing import Callable, NamedTuple, Sequence
 
 import numpy as np
 from fmpy import extract
@@ -65,23 +71,71 @@ class Interrupted(KeyboardInterrupt):
 
 
 class Result(NamedTuple):
-    """Recorded outputs: ``columns`` are ``time`` then ``instance.variable``."""
+    """Recorded outputs: ``columns`` are ``time`` then ``instance.variable``; ``units`` their units."""
 
     columns: list[str]
     rows: np.ndarray
+    units: Sequence[str] = ()
+    """The unit of each column as the model descriptions declare it (``s`` for time, empty for none)."""
 
     def column(self, name: str) -> np.ndarray:
         return self.rows[:, self.columns.index(name)]
 
-    def to_csv(self, path: Path) -> Path:
+    def unit(self, name: str) -> str:
+        return self.units[self.columns.index(name)] if self.units else ""
+
+    def to_csv(self, path: Path, columns: Sequence[str] | None = None) -> Path:
+        """Write ``columns`` (default: all): the names on the first line, their units on the second."""
+        columns = list(self.columns if columns is None else columns)
+        keep = [self.columns.index(name) for name in columns]
         path.parent.mkdir(parents=True, exist_ok=True)
-        np.savetxt(path, self.rows, delimiter=",", header=",".join(self.columns), comments="",
-                   fmt="%.17g")
+        header = ",".join(columns) + "\n" + ",".join(self.unit(name) for name in columns)
+        np.savetxt(path, self.rows[:, keep].reshape(len(self.rows), len(keep)), delimiter=",", header=header,
+                   comments="", fmt="%.17g")
         return path
+
+
+def read_csv(path: Path) -> Result:
+    """A CSV that :meth:`Result.to_csv` wrote (names, units, then the rows) as a :class:`Result`."""
+    with open(path) as handle:
+        columns = handle.readline().rstrip("\n").split(",")
+        units = handle.readline().rstrip("\n").split(",")
+    rows = np.loadtxt(path, delimiter=",", skiprows=2, ndmin=2).reshape(-1, len(columns))
+    return Result(columns, rows, units)
+
+
+def match_outputs(names: Sequence[str], patterns: Sequence[str]) -> list[str]:
+    """The ``names`` (in their order) that ``patterns`` select: a name itself or a glob pattern.
+
+    ``chassis.*`` is every output of the chassis, ``track_*.F_L`` the
+    longitudinal force of each track; a pattern equal to a name is that name
+    (``track_left.G_wheel[1]`` is no character class).  ``time`` is always
+    recorded and may be named.  A pattern that selects nothing is refused
+    (ValueError) with the closest names.
+    """
+    chosen: set[str] = set()
+    for pattern in patterns:
+        if pattern == "time":
+            continue
+        matched = {pattern} if pattern in names else set(fnmatch.filter(names, pattern))
+        if not matched:
+            from .settings import closest
+
+            close = closest(pattern, names)
+            hint = f"; did you mean {', '.join(close)}?" if close else ""
+            raise ValueError(f"no output {pattern!r} in the system (nor one matching it){hint}")
+        chosen |= matched
+    return [name for name in names if name in chosen]
 
 
 _WARNING = 1
 """fmi2Warning: a status above it is a failed call."""
+
+
+def _unit(variable) -> str:
+    """The unit a model variable declares (its own or its type's), empty if none."""
+    declared = getattr(variable, "declaredType", None)
+    return variable.unit or (declared.unit if declared is not None and declared.unit else "") or ""
 
 
 def _function(instance: FmuInstance, name: str):
@@ -249,7 +303,13 @@ class Master:
         except Exception:
             self.close()
             raise
-        self.columns = ["time"] + [c for r in self._recorders.values() for c in r.columns()]
+        self.outputs = [c for r in self._recorders.values() for c in r.columns()]
+        """Every output of every instance, ``instance.variable``, in record order."""
+        self.units = {"time": "s", **{f"{name}.{v.name}": _unit(v) for name, instance in self.instances.items()
+                                      for v in instance.fmu.model_description.modelVariables
+                                      if v.causality == "output"}}
+        """The unit of every output (and of ``time``) from the model descriptions; empty where none."""
+        self._select(None)
 
     # ---- set-up --------------------------------------------------------------
     def _split(self, key: str) -> tuple[FmuInstance, str]:
@@ -364,24 +424,47 @@ class Master:
             for gather, setter in level.setters:
                 setter.set(gather())
 
+    def _select(self, outputs: Sequence[str] | None, keep: Sequence[str] = ()) -> None:
+        """Record the outputs ``outputs`` select (:func:`match_outputs`; None: all) and those of ``keep``
+        the system has: the columns, and per recorder what to take from its read."""
+        chosen = set(self.outputs if outputs is None else match_outputs(self.outputs, outputs))
+        chosen |= set(keep) & set(self.outputs)
+        self._picks = []
+        for recorder in self._recorders.values():
+            indices = [k for k, column in enumerate(recorder.columns()) if column in chosen]
+            if indices:
+                whole = len(indices) == len(recorder.names)
+                self._picks.append((recorder, None if whole else _picker(indices)))
+        picked = {id(recorder) for recorder, _ in self._picks}
+        self._late_reads = [r for r in self._recorded_late if id(r) in picked]
+        self.columns = ["time"] + [c for r in self._recorders.values() for c in r.columns() if c in chosen]
+
     def _record(self) -> list[float]:
-        """The outputs of the communication point just exchanged (reading the instances not read in it)."""
-        for recorder in self._recorded_late:
+        """The chosen outputs of the communication point just exchanged (reading the instances not read in it)."""
+        for recorder in self._late_reads:
             recorder.read()
         row: list[float] = []
-        for recorder in self._recorders.values():
-            row += recorder.values
+        for recorder, pick in self._picks:
+            row += recorder.values if pick is None else pick(recorder.values)
         return row
 
     def run(self, stop_time: float, step: float, start_time: float = 0.0,
-            output_interval: float | None = None, progress: Callable[[float], None] | None = None) -> Result:
-        """Initialise, step to ``stop_time`` with communication step ``step``, return the record."""
+            output_interval: float | None = None, progress: Callable[[float], None] | None = None,
+            outputs: Sequence[str] | None = None, keep: Sequence[str] = ()) -> Result:
+        """Initialise, step to ``stop_time`` with communication step ``step``, return the record.
+
+        The record holds the outputs ``outputs`` select (names or glob
+        patterns, :func:`match_outputs`; default every output) and those of
+        ``keep`` that the system has, at every ``output_interval`` (rounded to
+        a whole number of steps; default every step) and at the stop time.
+        """
         if not (math.isfinite(step) and step > 0.0):
             raise ValueError(f"communication step = {step!r} s; it must be a finite number > 0")
         steps = int(round((stop_time - start_time) / step))
         if steps < 1:
             raise ValueError(f"stop time {stop_time!r} s leaves no step of {step!r} s after {start_time!r} s")
         every = max(1, int(round((output_interval or step) / step)))
+        self._select(outputs, keep)
         rows: list[list[float]] = []
         time = start_time
         self._inputs_set = [None] * len(self._inputs)  # start values may have changed the inputs: set all
@@ -415,7 +498,8 @@ class Master:
         return self._result(rows)
 
     def _result(self, rows) -> Result:
-        return Result(self.columns, np.array(rows, dtype=float).reshape(len(rows), len(self.columns)))
+        return Result(self.columns, np.array(rows, dtype=float).reshape(len(rows), len(self.columns)),
+                      [self.units[c] for c in self.columns])
 
     # ---- clean-up --------------------------------------------------------------
     def close(self) -> None:

@@ -147,18 +147,19 @@ def start_values(scenario: Scenario, step: float, overrides: dict | None,
 
 def run_scenario(scenario: Scenario | str, ssp: Path, step: float | None = None,
                  stop_time: float | None = None, overrides: dict[str, float] | None = None,
-                 output_interval: float | None = None, progress=None) -> Result:
+                 output_interval: float | None = None, progress=None, outputs=None, keep=()) -> Result:
     """Run a scenario on the SSP system; ``overrides`` are extra ``instance.variable`` values.
 
-    Raises :class:`vehicle_fmus.master.CosimulationError` (with the rows so far)
+    ``output_interval``, ``outputs`` and ``keep`` choose what is recorded
+    (:meth:`vehicle_fmus.master.Master.run`).  Raises :class:`vehicle_fmus.master.CosimulationError` (with the rows so far)
     when an FMU call fails.
     """
-    return run_scenarios([scenario], ssp, step, stop_time, overrides, output_interval, progress)[0]
+    return run_scenarios([scenario], ssp, step, stop_time, overrides, output_interval, progress, outputs, keep)[0]
 
 
 def run_scenarios(scenarios, ssp: Path, step: float | None = None, stop_time: float | None = None,
                   overrides: dict[str, float] | None = None, output_interval: float | None = None,
-                  progress=None) -> list[Result]:
+                  progress=None, outputs=None, keep=()) -> list[Result]:
     """Run several scenarios on one SSP system, one after the other on the same FMU instances.
 
     Between runs the instances are reset (fmi2Reset) instead of extracted and
@@ -177,5 +178,6 @@ def run_scenarios(scenarios, ssp: Path, step: float | None = None, stop_time: fl
             master.set_inputs(scenario.signals(overrides))
             master.set_start_values(start_values(scenario, run_step, overrides, fmu_starts))
             results.append(master.run(scenario.stop_time if stop_time is None else stop_time, run_step,
-                                      output_interval=output_interval, progress=progress))
+                                      output_interval=output_interval, progress=progress, outputs=outputs,
+                                      keep=keep))
     return results

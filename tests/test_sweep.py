@@ -16,7 +16,7 @@ from distributed import Client
 from vehicle_fmus import cli
 from vehicle_fmus.scenario import load
 from vehicle_fmus.stationary import steady_turn
-from vehicle_fmus.sweep import (Axis, SweepProgress, benchmark, configure, critical_speed,
+from vehicle_fmus.sweep import (Axis, benchmark, configure, critical_speed,
                                 grid_points, local_cluster, parse_axis, read_table, run_point, run_sweep)
 
 
@@ -172,16 +172,6 @@ def test_an_interrupted_sweep_resumes_with_the_points_left(ssp, cluster, tmp_pat
     resumed = run_sweep("straight", axes, ssp, tmp_path, fixed={"stop_time": 0.3}, client=client, progress=False)
     assert (resumed.skipped, resumed.ran) == (1, 3)
     assert sorted(row["speed"] for row in read_table(tmp_path)) == [1.0, 2.0, 3.0, 4.0]
-
-
-def test_the_progress_bar_counts_done_and_failed_points_and_the_time_left():
-    stream = io.StringIO()
-    bar = SweepProgress(total=4, already=1, stream=stream)
-    bar.point({"status": "ok"})
-    bar.point({"status": "failed"})
-    bar.close()
-    last = stream.getvalue().strip().split("\r")[-1]
-    assert "3/4 done, 1 failed" in last and "s left" in last and "..." not in last
 
 
 def test_a_point_that_keeps_killing_its_worker_is_recorded_as_failed(ssp, tmp_path):

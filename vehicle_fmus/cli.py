@@ -2,6 +2,7 @@
 
     track-cosim list
     track-cosim run SCENARIO [--step H] [--stop T] [--set NAME=VALUE ...] [--out DIR] [--ssp FILE]
+                    [--output-interval SECONDS] [--output-variables NAME ...] [--output-file PATH] [--quiet]
     track-cosim steady --speed V [--ratio U | --radius R] [--brake left|right] [--set NAME=VALUE ...]
                        (every stationary turn, one row each, its stability; exit 1 if none exists)
     track-cosim report [--out DIR] [--quick]
@@ -19,10 +20,16 @@ went away.
 
 Each command is a thin wrapper over the Python API (:func:`vehicle_fmus.scenario.run_scenario`,
 :func:`vehicle_fmus.scenario.available`); ``run`` writes ``DIR/SCENARIO.csv``
-(column ``time``, then ``instance.variable``) and ``DIR/SCENARIO.png`` and prints
+(or ``--output-file``: the names ``time``, then ``instance.variable``, on the
+first line, their units on the second, then the records: every
+``--output-interval``, the outputs ``--output-variables`` selects) and the
+plot beside it (``.png``; its signals, :data:`RUN_SIGNALS`, are recorded
+whatever the selection) and prints
 the run's summary figures (:mod:`vehicle_fmus.metrics`: settled and when, the
 mean yaw rate, speed and CG path radius over the settling window, the drum-stop
-time), the same figures as the report's and a sweep's.
+time), the same figures as the report's and a sweep's.  On a terminal ``run``
+and ``sweep`` show a progress bar (:func:`vehicle_fmus.usage.progress_bar`);
+``--quiet`` prints nothing but errors.
 
 Without ``--dist``, ``run``, ``report`` and ``sweep`` take the FMUs from ``./dist`` if it
 holds them all, else from the per-user build of the installed version
@@ -35,13 +42,12 @@ import argparse
 import os
 import signal
 import sys
-import time
 from pathlib import Path
 
 from . import metrics, report, settings, stationary
 from . import scenario as scenarios
-from .master import CosimulationError, Interrupted
-from .usage import Parser, output_folder_problem, system_problem
+from .master import CosimulationError, Interrupted, match_outputs
+from .usage import Parser, output_folder_problem, progress_bar, system_problem
 from .plots import plot_run
 from . import sweep as sweeps
 
@@ -69,31 +75,6 @@ EXIT_CODES = """exit codes:
   141  the reader of the output went away (track-cosim ... | head)"""
 
 
-class ProgressBar:
-    """A one-line progress bar on stderr, shown only for runs longer than a second."""
-
-    def __init__(self, label: str, stream=sys.stderr, delay: float = 1.0):
-        self.label, self.stream, self.delay = label, stream, delay
-        self.started = time.perf_counter()
-        self.shown = False
-        self.last = 0.0
-
-    def __call__(self, fraction: float) -> None:
-        now = time.perf_counter()
-        elapsed = now - self.started
-        if elapsed < self.delay or (now - self.last < 0.2 and fraction < 1.0):
-            return
-        self.last, self.shown = now, True
-        left = elapsed * (1.0 - fraction) / max(fraction, 1e-9)
-        bar = "#" * int(30 * fraction)
-        self.stream.write(f"\r{self.label} [{bar:<30}] {100 * fraction:5.1f} %  {left:5.1f} s left")
-        self.stream.flush()
-
-    def close(self) -> None:
-        if self.shown:
-            self.stream.write("\n")
-
-
 def _assignment(text: str) -> tuple[str, float]:
     """``--set NAME=VALUE``: the form and a finite number here; the name when the command knows its system."""
     try:
@@ -107,6 +88,13 @@ def _finite(text: str) -> float:
         return settings.number(text, "value")
     except settings.SettingError as problem:
         raise argparse.ArgumentTypeError(str(problem).removeprefix("value: ")) from None
+
+
+def _positive(text: str) -> float:
+    value = _finite(text)
+    if not value > 0.0:
+        raise argparse.ArgumentTypeError(f"{value:g} is not positive")
+    return value
 
 
 def _field(name: str):
@@ -147,6 +135,29 @@ class _CtrlC:
         signal.signal(signal.SIGINT, self.previous)
 
 
+RUN_SIGNALS = ("chassis.X", "chassis.Y", "chassis.r", "chassis.speed", "chassis.u", "chassis.v", "chassis.a_y",
+               "transmission.omega_brake_left", *(f"track_{side}.{force}" for side in ("left", "right")
+                                                   for force in ("F_L", "F_T", "M_z")))
+"""What the plot (:func:`vehicle_fmus.plots.plot_run`) and the summary figures
+(:func:`vehicle_fmus.metrics.run_figures`) of ``run`` read: recorded besides an
+``--output-variables`` selection (not written to the CSV unless selected)."""
+
+
+def output_interval_problem(interval: float | None, step: float) -> str | None:
+    """Why ``--output-interval`` cannot be used with the communication step, or None.
+
+    It must be a positive whole multiple of the step, to 1e-9 relative (the
+    records are taken at communication points).
+    """
+    if interval is None:
+        return None
+    multiple = interval / step
+    if not (interval > 0.0 and round(multiple) >= 1 and abs(multiple - round(multiple)) <= 1e-9 * multiple):
+        return (f"--output-interval {interval:g} s is not a positive multiple of the communication step "
+                f"{step:g} s (records are taken at communication points)")
+    return None
+
+
 def _run(args) -> int:
     try:
         scenario = scenarios.load(args.scenario)
@@ -157,7 +168,11 @@ def _run(args) -> int:
     except (FileNotFoundError, ValueError) as problem:
         print(f"error: {problem}", file=sys.stderr)
         return 2
-    problem = output_folder_problem(args.out)
+    problem = output_interval_problem(args.output_interval, scenario.step)
+    if args.output_file is not None and args.output_file.is_dir():
+        problem = problem or f"--output-file {args.output_file}: a folder of that name exists; give a file"
+    csv_path = args.output_file if args.output_file is not None else args.out / f"{scenario.name}.csv"
+    problem = problem or output_folder_problem(csv_path.parent, "--output-file" if args.output_file else "--out")
     if problem:
         print(f"error: {problem}", file=sys.stderr)
         return 2
@@ -169,49 +184,53 @@ def _run(args) -> int:
     if problem:
         print(f"error: {problem}", file=sys.stderr)
         return 2
-    progress = ProgressBar(scenario.name)
-    csv_path, png_path = args.out / f"{scenario.name}.csv", args.out / f"{scenario.name}.png"
+    png_path = csv_path.with_suffix(".png")
     title = f"{scenario.name}: {scenario.description}"
+    selection = args.output_variables
+
+    def written(result) -> list[str]:  # the CSV's columns: the selection (the plot's signals stay out)
+        return None if selection is None else ["time"] + match_outputs(result.columns[1:], selection)
+
+    steps = max(1, round(scenario.stop_time / scenario.step))
+    progress = progress_bar(steps, scenario.name, "step", enabled=False if args.quiet else None)
     try:
-        with _CtrlC() as interrupt:
+        with _CtrlC() as interrupt, progress:
             def step_done(fraction: float) -> None:
                 interrupt.check()
-                progress(fraction)
+                progress.update(round(fraction * steps) - progress.n)
 
-            result = scenarios.run_scenario(scenario, ssp, overrides=overrides, progress=step_done)
+            result = scenarios.run_scenario(scenario, ssp, overrides=overrides, progress=step_done,
+                                            output_interval=args.output_interval, outputs=selection,
+                                            keep=RUN_SIGNALS)
     except Interrupted as stop:
-        progress.close()
-        written = []
+        kept = []
         if len(stop.result.rows):
-            written.append(stop.result.to_csv(csv_path))
+            kept.append(stop.result.to_csv(csv_path, written(stop.result)))
         if len(stop.result.rows) > 1:
-            written.append(plot_run(stop.result, png_path, f"{title} (interrupted at t = {stop.time:g} s)"))
-        kept = f"; wrote {' and '.join(map(str, written))}" if written else "; nothing computed yet"
-        print(f"interrupted at t = {stop.time:g} s of {scenario.stop_time:g} s{kept}", file=sys.stderr)
+            kept.append(plot_run(stop.result, png_path, f"{title} (interrupted at t = {stop.time:g} s)"))
+        said = f"; wrote {' and '.join(map(str, kept))}" if kept else "; nothing computed yet"
+        print(f"interrupted at t = {stop.time:g} s of {scenario.stop_time:g} s{said}", file=sys.stderr)
         return 130
     except CosimulationError as failure:
-        progress.close()
         if len(failure.result.rows):
-            failure.result.to_csv(csv_path)
+            failure.result.to_csv(csv_path, written(failure.result))
             print(f"wrote the {len(failure.result.rows)} rows computed before the failure to {csv_path}",
                   file=sys.stderr)
         print(f"error: {failure}", file=sys.stderr)
         return 1
     except stationary.NoStationaryTurn as problem:
-        progress.close()
         print(f"error: {scenario.name} takes its torques from a stationary turn: {problem}", file=sys.stderr)
         return 1
     except (KeyError, ValueError) as problem:
-        progress.close()
         print(f"error: {problem.args[0] if isinstance(problem, KeyError) and problem.args else problem}",
               file=sys.stderr)
         return 2
-    progress.close()
-    result.to_csv(csv_path)
+    result.to_csv(csv_path, written(result))
     plot_run(result, png_path, title)
-    print(f"wrote {csv_path} and {png_path}")
-    figures = metrics.run_figures(result.column, result.columns, {**scenario.parameters, **overrides})
-    print(metrics.describe(figures))
+    if not args.quiet:
+        print(f"wrote {csv_path} and {png_path}")
+        figures = metrics.run_figures(result.column, result.columns, {**scenario.parameters, **overrides})
+        print(metrics.describe(figures))
     return 0
 
 
@@ -316,6 +335,15 @@ def main(argv=None) -> int:
     run.add_argument("--out", type=Path, default=Path("results"), help="output folder (default: results/)")
     run.add_argument("--ssp", type=Path, help="system file (default: DIST/<the scenario's system>.ssp)")
     run.add_argument("--dist", type=Path, default=DEFAULT_DIST, help=DIST_HELP)
+    run.add_argument("--output-interval", type=_positive, metavar="SECONDS",
+                     help="record every k-th communication point: a positive multiple of the step "
+                     "(default: every point)")
+    run.add_argument("--output-variables", nargs="+", metavar="NAME",
+                     help="the outputs to record: instance.variable names and glob patterns (chassis.*, "
+                     "track_*.F_L); default: every output")
+    run.add_argument("--output-file", type=Path, metavar="PATH",
+                     help="the CSV to write, the plot beside it as .png (default: OUT/<scenario>.csv)")
+    run.add_argument("--quiet", action="store_true", help="no progress bar and no summary: errors only")
     run.set_defaults(handler=_run)
     steady = commands.add_parser("steady", help="every stationary turn of the whole vehicle at a speed (Jakobsson), "
                                  "with its stability")

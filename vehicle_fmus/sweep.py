@@ -31,7 +31,10 @@ copy of the FMUs from the SSP file (FMU instances cannot cross processes).
 ``DIR/sweep.parquet`` holds one row per point (rewritten atomically after each
 arrival: the file on disk always holds every point finished so far) and
 ``DIR/series/<point_id>.parquet`` its time series (every output as
-``track-cosim run`` records them, less the coupling's step derivatives).  A
+``track-cosim run`` records them, less the coupling's step derivatives).
+Every Parquet field has its unit as field metadata ``unit``: a series' the
+FMUs' model descriptions declare, the table's the swept names' (the same
+source, :func:`vehicle_fmus.settings.catalogue`) and :data:`FIGURE_UNITS`.  A
 point is identified by a hash of the scenario and its values, so re-running the same command skips the points in
 the table and an interrupted sweep resumes.  A worker that dies is replaced by
 its nanny and Dask runs its point again elsewhere; a point that fails -- an
@@ -67,6 +70,10 @@ time the left brake drum turns slower than the brake's regularisation speed
 ``engine_torque``, ``brake_torque`` [N m] (brake-steer), ``wall_time`` and
 ``cpu_time`` [s] (of the worker process: below the wall time when other
 processes compete for the cores), ``worker``.
+
+**Progress**: on a terminal, a tqdm bar of the points done (those of an
+earlier run included) and failed, with tqdm's time left; none into a file or
+a pipe; ``--quiet`` prints nothing on success.
 
 **Pictures** (after the sweep, from the table and the series):
 ``DIR/stability_map.png`` -- the first two grid parameters with more than one
@@ -104,7 +111,7 @@ from . import metrics, settings, stationary
 from .master import CosimulationError
 from .metrics import SettleCriterion
 from .scenario import Scenario, load, run_scenario
-from .usage import Parser, system_problem
+from .usage import Parser, progress_bar, system_problem
 
 DEFAULT_DIST = None
 """``--dist`` not given: ./dist if built, else the per-user build (:func:`vehicle_fmus.building.default_dist`)."""
@@ -117,6 +124,12 @@ TABLE = "sweep.parquet"
 SERIES = "series"
 MAP = "stability_map.png"
 FAMILIES = "families.png"
+FIGURE_UNITS = {"settle_time": "s", "yaw_rate_change": "rad/s", "speed_change": "m/s", "settled_yaw_rate": "rad/s",
+                "settled_speed": "m/s", "settled_forward_speed": "m/s", "settled_lateral_speed": "m/s",
+                "cg_path_radius": "m", "max_lateral_acceleration": "m/s2", "drum_stop_time": "s",
+                "engine_torque": "N.m", "brake_torque": "N.m", "torque_speed": "m/s", "wall_time": "s",
+                "cpu_time": "s", "finished_at": "s"}
+"""The units of the table's summary columns (the swept names' come from the FMUs, settings.catalogue)."""
 _LABELS = {"speed": "initial speed u0 [m/s]", "brake_steer.k_b": "brake factor k_b [-]",
            "step": "communication step [s]", "stop_time": "stop time [s]"}
 
@@ -286,17 +299,17 @@ def summarise(columns: list[str], rows: np.ndarray, criterion: SettleCriterion,
 _STEP_DERIVATIVE = re.compile(r"^[^.]+\.d\w+_d\w+$")  # dF_L_dv_x, domega_drive_dtau_drive, ...
 
 
-def _series(result) -> tuple[list[str], np.ndarray]:
-    """The record to keep: every output except the coupling's step derivatives."""
+def _series(result) -> tuple[list[str], np.ndarray, list[str]]:
+    """The record to keep: every output except the coupling's step derivatives, with their units."""
     keep = [k for k, name in enumerate(result.columns) if not _STEP_DERIVATIVE.match(name)]
-    return [result.columns[k] for k in keep], result.rows[:, keep]
+    return [result.columns[k] for k in keep], result.rows[:, keep], [result.unit(result.columns[k]) for k in keep]
 
 
 def run_point(scenario: Scenario, point: dict[str, float], ssp: str, policy: str = "clamp",
               criterion: SettleCriterion = SettleCriterion()) -> dict:
     """One co-simulation of the sweep (runs in a Dask worker): ``{"record": row, "series": data}``.
 
-    ``series`` is ``(columns, rows)`` of the run (the rows up to the failure
+    ``series`` is ``(columns, rows, units)`` of the run (the rows up to the failure
     for an FMU error) or None.  Every exception of the point is caught and
     recorded as ``status = "failed"`` with its ``error``.
     """
@@ -337,10 +350,12 @@ def run_point(scenario: Scenario, point: dict[str, float], ssp: str, policy: str
 class ResultsTable:
     """``DIR/sweep.parquet``: one row per finished point, rewritten atomically after each addition."""
 
-    def __init__(self, out: Path):
+    def __init__(self, out: Path, units: dict[str, str] | None = None):
         self.out = Path(out)
         self.path = self.out / TABLE
         self.series_dir = self.out / SERIES
+        self.units = {**FIGURE_UNITS, **(units or {})}
+        """Column -> unit, written as each Parquet field's ``unit`` metadata."""
         self.rows: dict[str, dict] = {}
         if self.path.is_file():
             import pyarrow.parquet as pq
@@ -357,9 +372,11 @@ class ResultsTable:
 
         pid = record["point_id"]
         if series is not None:
-            columns, rows = series
+            columns, rows, units = series
             self.series_dir.mkdir(parents=True, exist_ok=True)
-            table = pa.table({name: np.ascontiguousarray(rows[:, k]) for k, name in enumerate(columns)})
+            table = pa.table({name: np.ascontiguousarray(rows[:, k]) for k, name in enumerate(columns)},
+                             schema=pa.schema([pa.field(name, pa.float64(), metadata={"unit": unit})
+                                               for name, unit in zip(columns, units)]))
             record["series"] = f"{SERIES}/{pid}.parquet"
             _atomic(self.out / record["series"], lambda path: pq.write_table(  # float-friendly encoding
                 table, path, compression="zstd", use_dictionary=False, use_byte_stream_split=True))
@@ -374,6 +391,11 @@ class ResultsTable:
 
         names = list(dict.fromkeys(name for row in self.rows.values() for name in row))
         table = pa.Table.from_pylist([{name: row.get(name) for name in names} for row in self.rows.values()])
+        schema = table.schema
+        for k, name in enumerate(schema.names):
+            if self.units.get(name):
+                schema = schema.set(k, schema.field(k).with_metadata({"unit": self.units[name]}))
+        table = table.cast(schema)
         self.out.mkdir(parents=True, exist_ok=True)
         _atomic(self.path, lambda path: pq.write_table(table, path))
 
@@ -397,38 +419,6 @@ def read_table(out: Path) -> list[dict]:
     import pyarrow.parquet as pq
 
     return pq.read_table(Path(out) / TABLE).to_pylist()
-
-
-class SweepProgress:
-    """A one-line progress bar on stderr: points done and failed, and the estimated time left."""
-
-    def __init__(self, total: int, already: int, stream=sys.stderr, enabled: bool = True):
-        self.total, self.already, self.stream, self.enabled = total, already, stream, enabled
-        self.done = self.failed = 0
-        self.started = time.perf_counter()
-        self.update()
-
-    def point(self, record: dict) -> None:
-        self.done += 1
-        self.failed += record.get("status") == "failed"
-        self.update()
-
-    def update(self) -> None:
-        if not self.enabled:
-            return
-        finished = self.already + self.done
-        fraction = finished / self.total if self.total else 1.0
-        elapsed = time.perf_counter() - self.started
-        left = self.total - finished
-        eta = f"{elapsed / self.done * left:6.1f} s left" if self.done else "   ... s left"
-        bar = "#" * int(30 * fraction)
-        self.stream.write(f"\rsweep [{bar:<30}] {finished}/{self.total} done, {self.failed} failed, {eta}")
-        self.stream.flush()
-
-    def close(self) -> None:
-        if self.enabled:
-            self.stream.write("\n")
-            self.stream.flush()
 
 
 @dataclass
@@ -496,7 +486,8 @@ def run_sweep(scenario: Scenario | str, axes: list[Axis], ssp: Path, out: Path, 
     scheduler at ``scheduler``, else a :func:`local_cluster` of ``workers``
     processes started and stopped here.  ``fixed`` are values set on every
     point (``--set``, ``--step``, ``--stop``).  ``on_point(record)`` is called
-    after each point is written.
+    after each point is written.  ``progress``: a progress bar (points done,
+    failed, tqdm's time left) on stderr if it is a terminal.
     """
     if policy not in POLICIES:
         raise ValueError(f"policy {policy!r}: one of {', '.join(POLICIES)}")
@@ -507,12 +498,14 @@ def run_sweep(scenario: Scenario | str, axes: list[Axis], ssp: Path, out: Path, 
         raise FileNotFoundError(f"no system file {ssp}; build it with 'track-cosim build --dest DIR'")
     points = grid_points(axes, fixed)
     check_names(ssp, scenario, points)
-    table = ResultsTable(out)
+    known = settings.catalogue(scenario.system, scenario)
+    table = ResultsTable(out, {name: known[name].unit for name in points[0] if name in known} if points else {})
     ids = [point_id(scenario, point, policy) for point in points]
     todo = [(pid, point) for pid, point in zip(ids, points) if pid not in table]
     todo = list(dict((pid, point) for pid, point in todo).items())
     report = SweepReport(Path(out), len(points), len(points) - len(todo), 0, 0, 0, 0.0)
-    bar = SweepProgress(len(points), report.skipped, enabled=progress)
+    bar = progress_bar(len(points), "sweep", "point", enabled=None if progress else False, initial=report.skipped)
+    bar.set_postfix(failed=0)
     started = time.perf_counter()
     if todo:
         from distributed import Client, as_completed
@@ -548,7 +541,8 @@ def run_sweep(scenario: Scenario | str, axes: list[Axis], ssp: Path, out: Path, 
                 table.add(record, outcome["series"])
                 report.ran += 1
                 report.failed += record["status"] == "failed"
-                bar.point(record)
+                bar.set_postfix(failed=report.failed, refresh=False)
+                bar.update()
                 if on_point is not None:
                     on_point(record)
         finally:
@@ -826,6 +820,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.add_argument("--ssp", type=Path, help="system file (default: DIST/<the scenario's system>.ssp)")
     parser.add_argument("--dist", type=Path, default=DEFAULT_DIST, help="built systems (default: ./dist if it holds "
                         "them, else the per-user build of this version, made on first use)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar and no summary lines: errors only")
     parser.add_argument("--bench", action="store_true", help="measure the sweep throughput on 1 and 2 local "
                         "workers (16 brake-steer points) and print points/s and the ratio")
     parser.add_argument("--bench-points", type=int, default=16, help="points of the benchmark (default: 16)")
@@ -887,7 +882,7 @@ def command(args) -> int:
         return 2
     try:
         report = run_sweep(chosen, args.grid, ssp, args.out, fixed=fixed, scheduler=args.scheduler,
-                           workers=args.workers, policy=args.above_critical)
+                           workers=args.workers, policy=args.above_critical, progress=not args.quiet)
     except KeyboardInterrupt:
         saved = len(ResultsTable(args.out).rows) if (args.out / TABLE).is_file() else 0
         print(f"interrupted: {saved} points saved in {args.out / TABLE}; run the same command again to resume "
@@ -896,10 +891,11 @@ def command(args) -> int:
     except (ValueError, OSError) as problem:  # a bad grid name, no SSP file, no scheduler at the address
         print(f"error: {problem}", file=sys.stderr)
         return 2
-    print(f"{report.total} points: {report.skipped} already done, {report.ran} run now "
-          f"({report.failed} failed) in {report.elapsed:.1f} s; table {report.table}")
-    for picture in report.pictures:
-        print(f"wrote {picture}")
+    if not args.quiet:
+        print(f"{report.total} points: {report.skipped} already done, {report.ran} run now "
+              f"({report.failed} failed) in {report.elapsed:.1f} s; table {report.table}")
+        for picture in report.pictures:
+            print(f"wrote {picture}")
     if report.unfinished:
         print(f"{report.unfinished} points unfinished (the cluster went away): run the command again",
               file=sys.stderr)

@@ -6,7 +6,8 @@
     track-cosim steady --speed V [--ratio U | --radius R] [--brake left|right] [--set NAME=VALUE ...]
                        (every stationary turn, one row each, its stability; exit 1 if none exists)
     track-cosim report [--out DIR] [--quick]
-    track-cosim sweep SCENARIO --grid NAME=START:STOP:N ... [--scheduler ADDRESS] [--out DIR]  (vehicle_fmus.sweep)
+    track-cosim sweep SCENARIO --grid NAME=START:STOP:N ... [--scheduler ADDRESS] [--out DIR] [--quiet]
+                      (vehicle_fmus.sweep)
     track-cosim build [--dest DIR]   (the FMUs, the SSP systems, the cross-check files; vehicle_fmus.building)
     track-cosim --version
     track-cosim variables [SCENARIO]   (every name --set and --grid take: unit, start, range, description)

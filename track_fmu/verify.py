@@ -88,40 +88,14 @@ def _write_csv(path: Path, header: str, columns) -> None:
     np.savetxt(path, np.column_stack(columns), delimiter=",", header=header, comments="")
 
 
-def run(fmu_path: Path, out_dir: Path) -> list[str]:
-    """Run the three checks, write CSVs and the figure; return the summary lines."""
+def verification_figure(omegas, moments, plateau, forces, expected, history, diameter):
+    """The figure of the three checks (a matplotlib Figure, Agg backend): the spin and friction
+    panels, and the torque step with the belt speed in its own panel below it."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.ticker import MultipleLocator
-
-    out_dir.mkdir(parents=True, exist_ok=True)
-    with FmuFile(fmu_path) as fmu:
-        omegas, moments, plateau = spin_sweep(fmu)
-        angles, forces, expected = sliding_sweep(fmu)
-        history, diameter = torque_step(fmu)
-
-    _write_csv(out_dir / "track_spin.csv", "omega_z [rad/s],M_z [N.m]", (omegas, moments))
-    _write_csv(out_dir / "track_sliding.csv",
-               "slip angle [rad],F_L [N],F_T [N],F_L closed form [N],F_T closed form [N]",
-               (angles, forces[:, 0], forces[:, 1], expected[:, 0], expected[:, 1]))
-    _write_csv(out_dir / "track_torque_step.csv", "time [s],tau_drive [N.m],v_belt [m/s],F_L [N],"
-               "tau_reaction [N.m]", history.T)
-
-    saturated = np.abs(omegas) >= 0.2
-    spin_error = np.max(np.abs(np.abs(moments[saturated]) - plateau)) / plateau
-    sliding_error = np.max(np.abs(forces - expected)) / LOAD
-    final_torque = history[-1, 3] * diameter / 2
-    step_error = abs(final_torque - history[-1, 1]) / history[-1, 1]
-    summary = [
-        f"pure spin: |M_z| plateau {plateau:.1f} N m = mu_T G L (n+1)/(4n); "
-        f"largest deviation {spin_error:.2e} (relative)",
-        f"pure sliding: F = -(mu_L G cos, mu_T G sin) (eq. 3.3); largest deviation "
-        f"{sliding_error:.2e} G",
-        f"torque step: F_L D/2 = {final_torque:.3f} N m for tau_drive = {history[-1, 1]:.1f} N m "
-        f"(eq. 3.17); deviation {step_error:.2e} (relative)",
-    ]
 
     figure = plt.figure(figsize=(15, 6))
     grid = figure.add_gridspec(2, 3)
@@ -150,6 +124,44 @@ def run(fmu_path: Path, out_dir: Path) -> list[str]:
     ax_belt.set(xlabel="time [s]", ylabel=f"belt speed - {history[0, 2]:g} m/s [mm/s]")
     ax_belt.legend(loc="center right")
     figure.tight_layout()
+    return figure
+
+
+def run(fmu_path: Path, out_dir: Path) -> list[str]:
+    """Run the three checks, write CSVs and the figure; return the summary lines."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with FmuFile(fmu_path) as fmu:
+        omegas, moments, plateau = spin_sweep(fmu)
+        angles, forces, expected = sliding_sweep(fmu)
+        history, diameter = torque_step(fmu)
+
+    _write_csv(out_dir / "track_spin.csv", "omega_z [rad/s],M_z [N.m]", (omegas, moments))
+    _write_csv(out_dir / "track_sliding.csv",
+               "slip angle [rad],F_L [N],F_T [N],F_L closed form [N],F_T closed form [N]",
+               (angles, forces[:, 0], forces[:, 1], expected[:, 0], expected[:, 1]))
+    _write_csv(out_dir / "track_torque_step.csv", "time [s],tau_drive [N.m],v_belt [m/s],F_L [N],"
+               "tau_reaction [N.m]", history.T)
+
+    saturated = np.abs(omegas) >= 0.2
+    spin_error = np.max(np.abs(np.abs(moments[saturated]) - plateau)) / plateau
+    sliding_error = np.max(np.abs(forces - expected)) / LOAD
+    final_torque = history[-1, 3] * diameter / 2
+    step_error = abs(final_torque - history[-1, 1]) / history[-1, 1]
+    summary = [
+        f"pure spin: |M_z| plateau {plateau:.1f} N m = mu_T G L (n+1)/(4n); "
+        f"largest deviation {spin_error:.2e} (relative)",
+        f"pure sliding: F = -(mu_L G cos, mu_T G sin) (eq. 3.3); largest deviation "
+        f"{sliding_error:.2e} G",
+        f"torque step: F_L D/2 = {final_torque:.3f} N m for tau_drive = {history[-1, 1]:.1f} N m "
+        f"(eq. 3.17); deviation {step_error:.2e} (relative)",
+    ]
+
+    figure = verification_figure(omegas, moments, plateau, forces, expected, history, diameter)
     figure.savefig(out_dir / "track_verification.png", dpi=110)
     plt.close(figure)
     return summary

@@ -22,6 +22,17 @@ def equal_path_axes(ax, min_span: float = 10.0) -> None:
 
 def plot_run(result: Result, path: Path, title: str) -> Path:
     """Trajectory, yaw rate, speed, and the track forces and moments of one run, each on its own axes."""
+    import matplotlib.pyplot as plt
+
+    figure = run_figure(result, title)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=100)
+    plt.close(figure)
+    return path
+
+
+def run_figure(result: Result, title: str):
+    """The figure :func:`plot_run` writes (a matplotlib Figure, Agg backend; close it when done)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -48,7 +59,4 @@ def plot_run(result: Result, path: Path, title: str) -> Path:
         ax.legend(fontsize=8, loc="best")
     figure.suptitle(textwrap.fill(title, 140), fontsize=10)
     figure.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(path, dpi=100)
-    plt.close(figure)
-    return path
+    return figure

@@ -73,6 +73,16 @@ def advance(instance, identifier, k_from, k_to):
     return record
 
 
+def stepped_with_state(make, identifier):
+    """An instance 50 steps in: (instance, its FMU state there, that state serialised, the next 10 steps)."""
+    instance = make(identifier, "target")
+    instance.initialize()
+    advance(instance, identifier, 0, 50)
+    good = instance.slave.getFMUstate()
+    serialized = instance.slave.serializeFMUstate(good)
+    return instance, good, serialized, advance(instance, identifier, 50, 60)
+
+
 OTHER_PARAMETERS = {"TrackModule": {"n": 7, "alpha": 0.0}, "Chassis": {"m": 15000.0, "quasi_static": 1},
                     "CletracTransmission": {"K_shaft": 5e4}}
 
@@ -145,12 +155,7 @@ def test_a_state_that_is_not_this_fmus_is_refused_with_an_error_and_changes_noth
     other = make("TrackModule" if identifier != "TrackModule" else "Chassis", "other")
     other.initialize()
     other_state = other.slave.serializeFMUstate(other.slave.getFMUstate())
-    instance = make(identifier, "target")
-    instance.initialize()
-    advance(instance, identifier, 0, 50)
-    good = instance.slave.getFMUstate()
-    serialized = instance.slave.serializeFMUstate(good)
-    expected = advance(instance, identifier, 50, 60)
+    instance, good, serialized, expected = stepped_with_state(make, identifier)
     for label, data in hostile_states(identifier, serialized, other_state).items():
         instance.slave.setFMUstate(good)
         first = len(instance.messages)
@@ -209,12 +214,7 @@ def unholdable_numbers(identifier, state):
 @pytest.mark.parametrize("identifier", IDENTIFIERS)
 def test_a_state_holding_a_number_the_model_cannot_hold_is_refused_naming_the_field_and_the_value(
         make, fmu_files, identifier):
-    instance = make(identifier, "target")
-    instance.initialize()
-    advance(instance, identifier, 0, 50)
-    good = instance.slave.getFMUstate()
-    serialized = instance.slave.serializeFMUstate(good)
-    expected = advance(instance, identifier, 50, 60)
+    instance, good, serialized, expected = stepped_with_state(make, identifier)
     layout = {"variables": fmu_files[identifier].model_description.modelVariables,
               "states": json.loads(serialized[HEADER:].decode())["states"]}
     for label, field, value, edit in unholdable_numbers(identifier, layout):

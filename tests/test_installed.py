@@ -89,7 +89,7 @@ def site(installed, tmp_path_factory):
         assert done.returncode == 0, f"track-cosim {' '.join(args)}: {done.stdout[-3000:]}\n{done.stderr[-3000:]}"
         return done
 
-    track_cosim.work, track_cosim.cache = work, cache
+    track_cosim.work, track_cosim.cache, track_cosim.installed = work, cache, installed
     assert ROOT not in work.resolve().parents
     return track_cosim
 
@@ -189,3 +189,24 @@ def test_run_without_dist_prefers_a_built_dist_folder(site, built, tmp_path):
     assert "building" not in done.stderr
     assert (sorted(cache.glob("*")) if cache.exists() else []) == before
     assert (tmp_path / "results" / "brake-steer.csv").is_file()
+
+
+def test_run_writes_the_selected_outputs_at_the_output_interval(site, built):
+    """--output-variables (a name and a glob) and --output-interval shape the CSV of the installed tool."""
+    site("run", "brake-steer", "--stop", "0.5", "--dist", "out", "--output-interval", "0.1",
+         "--output-variables", "chassis.r", "track_*.F_L", "--output-file", "res/selected.csv")
+    header, rows = _csv_rows(site.work / "res" / "selected.csv")
+    assert header == ["time", "chassis.r", "track_left.F_L", "track_right.F_L"]
+    assert [row[0] for row in rows] == pytest.approx([0.0, 0.1, 0.2, 0.3, 0.4, 0.5])
+
+
+def test_a_two_point_sweep_writes_its_table(site, built):
+    """A sweep of two speeds on the installed tool's local Dask cluster: one finished row per point."""
+    site("sweep", "brake-steer", "--grid", "speed=3,4", "--stop", "0.5", "--dist", "out", "--out", "sweep",
+         "--quiet")
+    done = subprocess.run([str(site.installed / "python"), "-c",
+                           "import sys, pyarrow.parquet as pq; "
+                           "print(sorted(pq.read_table(sys.argv[1]).column('speed').to_pylist()))",
+                           str(site.work / "sweep" / "sweep.parquet")],
+                          capture_output=True, text=True, check=True, env=_environment(site.installed))
+    assert done.stdout.strip() == "[3.0, 4.0]"

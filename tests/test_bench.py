@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from vehicle_fmus.bench import InProcess, floor_system, hollow_system
 from vehicle_fmus.master import Master
 from vehicle_fmus.scenario import load, run_scenario
 from vehicle_fmus.third_party import scenario_setup
+
+pytestmark = pytest.mark.slow  # long runs, subprocesses or third-party tools: not in the quick run
 
 
 def test_the_shells_stepped_in_process_give_the_fmu_system_s_results_bit_for_bit(built_fmus):

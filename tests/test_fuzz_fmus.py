@@ -47,6 +47,8 @@ from hypothesis import strategies as st
 
 from fmu_kit.host import FMICallException
 
+pytestmark = pytest.mark.slow  # long runs, subprocesses or third-party tools: not in the quick run
+
 DISCARD, ERROR, FATAL = 2, 3, 4
 
 CASES = {"TrackModule": 5000, "Chassis": 2500, "CletracTransmission": 2500}

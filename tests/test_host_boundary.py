@@ -33,6 +33,8 @@ from fmpy import read_model_description
 from fmu_kit import shim
 from fmu_kit.host import FmuFile
 
+pytestmark = pytest.mark.slow  # long runs, subprocesses or third-party tools: not in the quick run
+
 HOSTS = Path(__file__).resolve().parent / "c_host_fmus"
 STEPS = 5
 

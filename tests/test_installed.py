@@ -36,6 +36,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.slow  # long runs, subprocesses or third-party tools: not in the quick run
+
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("track_fmu", "vehicle_fmus", "fmu_kit")
 FMUS = ("TrackModule", "Chassis", "Driver", "CletracTransmission")

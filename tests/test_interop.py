@@ -34,6 +34,8 @@ from vehicle_fmus.scenario import load, run_scenario
 from vehicle_fmus.system import SYSTEM_NAME
 from vehicle_fmus.third_party import run_ecos, run_libcosim, scenario_setup
 
+pytestmark = pytest.mark.slow  # long runs, subprocesses or third-party tools: not in the quick run
+
 IDENTIFIERS = [identifier for identifier, _, _ in build.FMUS]
 
 

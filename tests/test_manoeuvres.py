@@ -5,8 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vehicle_fmus import cli, manoeuvres, metrics, report
+from vehicle_fmus import cli, manoeuvres, report
 from vehicle_fmus.stationary import critical_speed, largest_ratio, stability, steady_turn, steady_turns
+
+pytestmark = pytest.mark.slow  # long runs, subprocesses or third-party tools: not in the quick run
 
 
 @pytest.fixture(scope="session")

@@ -28,6 +28,8 @@ import pytest
 
 from track_fmu.track_module_fmu import TrackModuleSlave
 
+pytestmark = pytest.mark.slow  # long runs, subprocesses or third-party tools: not in the quick run
+
 ROOT = Path(__file__).resolve().parents[1]
 INSTANCES = 50
 BOUND_PER_INSTANTIATION = 12 * 1024

@@ -20,6 +20,8 @@ from fmpy import read_model_description
 from vehicle_fmus.master import Master, read_csv
 from vehicle_fmus.ssp import read_system
 
+pytestmark = pytest.mark.slow  # long runs, subprocesses or third-party tools: not in the quick run
+
 ROOT = Path(__file__).resolve().parents[1]
 
 

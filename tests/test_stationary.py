@@ -18,6 +18,8 @@ from vehicle_fmus.scenario import load, run_scenario
 from vehicle_fmus.stationary import (NoStationaryTurn, brake_steer_torques, critical_speed, largest_ratio,
                                      stability, steady_turn, steady_turn_radius, steady_turns)
 
+pytestmark = pytest.mark.slow  # long runs, subprocesses or third-party tools: not in the quick run
+
 
 def test_the_turn_balances_forces_and_moments():
     chassis = ChassisParameters()

@@ -18,6 +18,8 @@ from vehicle_fmus.stationary import steady_turn
 from vehicle_fmus.sweep import (Axis, benchmark, configure, critical_speed,
                                 grid_points, local_cluster, parse_axis, read_table, run_point, run_sweep)
 
+pytestmark = pytest.mark.slow  # long runs, subprocesses or third-party tools: not in the quick run
+
 
 @pytest.fixture(scope="module")
 def ssp(built_fmus):

@@ -879,21 +879,23 @@ static int ensure_python(const fmi2CallbackFunctions *functions, const char *ins
     return 1;
 }
 
-/* The first line of <resources>/slavemodule.txt, the module pythonfmu imports
-   (empty if unreadable: the instance then forwards every call). */
-static void read_entry_module(const char *resources, char *entry, size_t size)
+/* The first line of <folder>/<name>, without its line end, into `line`
+   (empty for an empty file); returns 0 (and an empty line) if the file
+   cannot be opened. */
+static int read_first_line(const char *folder, const char *name, char *line, size_t size)
 {
-    char file_name[PATH_MAX + 32];
+    char file_name[PATH_MAX + 64];
     FILE *file;
-    entry[0] = '\0';
-    snprintf(file_name, sizeof file_name, "%s/slavemodule.txt", resources);
+    line[0] = '\0';
+    snprintf(file_name, sizeof file_name, "%s/%s", folder, name);
     file = fopen(file_name, "r");
     if (file == NULL)
-        return;
-    if (fgets(entry, (int)size, file) == NULL)
-        entry[0] = '\0';
-    entry[strcspn(entry, "\r\n")] = '\0';
+        return 0;
+    if (fgets(line, (int)size, file) == NULL)
+        line[0] = '\0';
+    line[strcspn(line, "\r\n")] = '\0';
     fclose(file);
+    return 1;
 }
 
 /* The whole of a text file (NUL-terminated, to be freed), NULL if unreadable. */
@@ -1002,15 +1004,11 @@ static int check_identity(const fmi2CallbackFunctions *functions, const char *in
             return 0;
         }
     }
-    snprintf(file_name, sizeof file_name, "%s/%s", resources, GUID_FILE_NAME);
-    text = read_file(file_name);
-    if (text == NULL) {
+    if (!read_first_line(resources, GUID_FILE_NAME, theirs, sizeof theirs)) {
         host_log(functions, instance, fmi2Error, "fmi2Instantiate: the resources '%s' are "
                  "not this FMU's: they have no %s; refused", resources, GUID_FILE_NAME);
         return 0;
     }
-    snprintf(theirs, sizeof theirs, "%.*s", (int)strcspn(text, "\r\n"), text);
-    free(text);
     if (strcmp(guid, theirs) != 0) {
         host_log(functions, instance, fmi2Error, "fmi2Instantiate: the resources '%s' are "
                  "those of the FMU with GUID '%s', not of this one (fmuGUID '%s'); refused",
@@ -1144,7 +1142,8 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     s->counted_variables = identity.counted_variables;
     s->answers_booleans = identity.answers_booleans;
     s->answers_strings = identity.answers_strings;
-    read_entry_module(resources, s->entry, sizeof s->entry);
+    /* the module pythonfmu imports; unreadable: every call is forwarded */
+    read_first_line(resources, "slavemodule.txt", s->entry, sizeof s->entry);
     {
         /* The struct has const members: build it, then copy it in place. */
         fmi2CallbackFunctions callbacks = {

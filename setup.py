@@ -18,14 +18,16 @@ from setuptools import setup
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 # the one list, which the FMU build uses too; vehicle_fmus.building imports only the standard library
 from vehicle_fmus.building import COMPILED_SOURCES as COMPILED  # noqa: E402
+# the switch and the optimisation level the FMU build uses too (standard library only at import)
+from fmu_kit.compiling import OPT_LEVEL, pure_python  # noqa: E402
 
 
 def compiled_extensions():
-    if os.environ.get("TRACKED_VEHICLE_PURE_PYTHON") == "1":
+    if pure_python():
         return []
     from mypyc.build import mypycify
 
-    return mypycify([path for paths in COMPILED.values() for path in paths], opt_level="3",
+    return mypycify([path for paths in COMPILED.values() for path in paths], opt_level=OPT_LEVEL,
                     separate=[(paths, group) for group, paths in COMPILED.items()])
 
 

@@ -34,7 +34,7 @@ from typing import Mapping, Sequence
 __all__ = ["OPT_LEVEL", "PURE_PYTHON_VARIABLE", "pure_python", "compile_staged"]
 
 OPT_LEVEL = "3"
-"""mypyc's optimisation level, as in ``setup.py``."""
+"""mypyc's optimisation level, here and in ``setup.py``."""
 
 PURE_PYTHON_VARIABLE = "TRACKED_VEHICLE_PURE_PYTHON"
 """Set to ``1``, the project installs and the FMUs are built without compiled modules."""

@@ -127,6 +127,8 @@ def build_key() -> str:
     """
     import importlib.machinery
 
+    from fmu_kit.compiling import pure_python
+
     digest = hashlib.sha256()
     for name in PACKAGES + ("pythonfmu",):
         folder = package_folder(name)
@@ -139,7 +141,7 @@ def build_key() -> str:
         except importlib.metadata.PackageNotFoundError:
             digest.update(f"\0{distribution} missing".encode())
     digest.update(f"\0{sys.version}\0{importlib.machinery.EXTENSION_SUFFIXES[0]}\0{os.environ.get('CC', '')}"
-                  f"\0{os.environ.get('TRACKED_VEHICLE_PURE_PYTHON') == '1'}".encode())
+                  f"\0{pure_python()}".encode())
     return f"{version()}-{digest.hexdigest()[:12]}"
 
 

@@ -2,7 +2,7 @@
 
     python build.py [--dest DIR]
 
-A thin wrapper over :mod:`vehicle_fmus.building` (``track-cosim build``, which
+A thin wrapper over :mod:`track_cosim.building` (``track-cosim build``, which
 an installed package runs the same way): it puts the folder of this file
 first on ``sys.path``, so the FMUs bundle the sources beside it.  Writes
 dist/TrackModule.fmu, dist/Chassis.fmu, dist/CletracTransmission.fmu,
@@ -18,8 +18,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent
 sys.path.insert(0, str(ROOT))
 
-from vehicle_fmus import building  # noqa: E402
-from vehicle_fmus.building import COMPILED, FMUS, build_all  # noqa: E402,F401  (tests use these names)
+from track_cosim import building  # noqa: E402
+from track_cosim.building import COMPILED, FMUS, build_all  # noqa: E402,F401  (tests use these names)
 
 
 def main(argv=None) -> int:

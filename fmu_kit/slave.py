@@ -25,7 +25,7 @@ What the base class guarantees to an FMI host:
   old value stays.  So are a value reference that names no variable and one
   of the wrong type (fmi2Get/SetInteger of a Real variable, a value that is
   not a whole number for an Integer one); a get returns 0 for it.  Through
-  the project's FMI shim (:mod:`fmu_kit.shim`) an error logged during a call
+  the project's FMI shim (:mod:`fmu_build.shim`) an error logged during a call
   makes that call return fmi2Error;
 - parameters outside their declared range, or out of the range the physics
   accepts, make fmi2ExitInitializationMode fail the same way; so do outputs
@@ -139,7 +139,7 @@ _new_slaves: Dict[int, "weakref.ref[FmuSlave]"] = {}
 def _claim_new_slave() -> "FmuSlave | None":
     """The slave this thread created since the last claim, or None; for the FMI shim's direct calls.
 
-    The shim (``fmu_kit/shim/fmi2_shim.c``, "Direct calls") claims once before
+    The shim (``fmu_build/shim/fmi2_shim.c``, "Direct calls") claims once before
     it forwards fmi2Instantiate or fmi2Reset, discarding what is there, and
     once after: what it gets is the slave pythonfmu created in that call.
     """
@@ -199,7 +199,7 @@ class FmuSlave(Fmi2Slave):
 
         pythonfmu 0.7.0 releases a reference to the entry module's globals
         that it never took at every fmi2Instantiate (see the entry template in
-        :mod:`fmu_kit.packaging`).  The template's anchors (functions kept in
+        :mod:`fmu_build.packaging`).  The template's anchors (functions kept in
         those globals) balance the count only while the globals are not
         cleared: when the entry module is still alive at interpreter exit,
         Python clears its dict, the anchors go and the dict is freed in the

@@ -2,7 +2,7 @@
 
 Each FMU shell lists its variables once as :class:`Variable` objects.  The
 runtime (:mod:`fmu_kit.slave`) takes value references, start values and the
-set-rules from that list; the build (:mod:`fmu_kit.model_description`) writes
+set-rules from that list; the build (:mod:`fmu_build.model_description`) writes
 the model description from the same list: units, causality, variability,
 initial, the declared ranges and the output dependencies.  Value references
 are the positions in the list.

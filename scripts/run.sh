@@ -6,5 +6,5 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 ./scripts/setup.sh
 .venv/bin/python build.py
-.venv/bin/python -m track_fmu.verify --fmu dist/TrackModule.fmu --out results
+.venv/bin/python -m track_cosim.verify_track --fmu dist/TrackModule.fmu --out results
 .venv/bin/track-cosim run brake-steer --out results

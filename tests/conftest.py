@@ -13,8 +13,8 @@ sys.path.insert(0, str(ROOT))
 
 import build  # noqa: E402  (the project's build.py)
 
-from fmu_kit import shim  # noqa: E402
-from fmu_kit.host import FmuFile  # noqa: E402
+from fmu_build import shim  # noqa: E402
+from cosim.host import FmuFile  # noqa: E402
 
 
 @pytest.fixture(scope="session")

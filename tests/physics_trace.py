@@ -59,9 +59,9 @@ def _trace_force_law(trace: list[float]) -> None:
 
 
 def _trace_vehicle(ssp: Path, trace: list[float]) -> None:
-    from vehicle_fmus.bench import InProcess
-    from vehicle_fmus.scenario import load
-    from vehicle_fmus.third_party import scenario_setup
+    from cosim_bench.bench import InProcess
+    from track_cosim.scenario import load
+    from track_cosim.scenario import scenario_setup
 
     scenario = load("brake-steer")
     for step, steps in ((0.01, 300), (0.05, 60)):

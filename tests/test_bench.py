@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vehicle_fmus.bench import InProcess, floor_system, hollow_system
-from vehicle_fmus.master import Master
-from vehicle_fmus.scenario import load, run_scenario
-from vehicle_fmus.third_party import scenario_setup
+from cosim_bench.bench import InProcess, floor_system, hollow_system
+from cosim.master import Master
+from track_cosim.scenario import load, run_scenario
+from track_cosim.scenario import scenario_setup
 
 pytestmark = pytest.mark.slow  # long runs, subprocesses or third-party tools: not in the quick run
 

@@ -1,6 +1,6 @@
 """Each FMU carries exactly the modules it imports, under its private package names.
 
-:func:`fmu_kit.packaging.plan_bundle` computes, from the shell's imports,
+:func:`fmu_build.packaging.plan_bundle` computes, from the shell's imports,
 which modules an FMU bundles and their private names; these tests read every
 built FMU's zip against that plan, check that no build-time module and no
 plainly named package travels, and that the import rewriting keeps each
@@ -19,16 +19,16 @@ from pathlib import Path
 import pytest
 
 import build
-from fmu_kit.packaging import plan_bundle
-from fmu_kit.renaming import ImportRewriteError, import_closure, rename_imports
+from fmu_build.packaging import plan_bundle
+from fmu_build.renaming import ImportRewriteError, import_closure, rename_imports
 
 ROOT = Path(__file__).resolve().parents[1]
 SUFFIX = importlib.machinery.EXTENSION_SUFFIXES[0]
 PLAIN = ("fmu_kit", "track_fmu", "vehicle_fmus", "pythonfmu")
-BUILD_TIME = ("fmu_kit.packaging", "fmu_kit.shim", "fmu_kit.host", "fmu_kit.model_description",
-              "fmu_kit.renaming", "fmu_kit.compiling", "track_fmu.verify", "vehicle_fmus.cli",
-              "vehicle_fmus.sweep", "vehicle_fmus.master", "vehicle_fmus.bench", "vehicle_fmus.ssp",
-              "vehicle_fmus.building",
+BUILD_TIME = ("fmu_build.packaging", "fmu_build.shim", "cosim.host", "fmu_build.model_description",
+              "fmu_build.renaming", "fmu_build.compiling", "track_cosim.verify_track", "track_cosim.cli",
+              "track_cosim.sweep", "cosim.master", "cosim_bench.bench", "cosim.ssp",
+              "track_cosim.building",
               "pythonfmu.csvbuilder", "pythonfmu.deploy", "pythonfmu.__main__")
 
 

@@ -18,8 +18,8 @@ from pathlib import Path
 import pytest
 
 import build
-from fmu_kit.host import FmuFile
-from vehicle_fmus.crosscheck import EXPERIMENTS, experiment_for
+from cosim.host import FmuFile
+from track_cosim.crosscheck import EXPERIMENTS, experiment_for
 
 HOST_SOURCE = Path(__file__).resolve().parent / "c_host_fmus" / "fmu_host.c"
 STEPS = 5
@@ -53,7 +53,7 @@ def test_real_fmu_in_c_host_under_env_i_matches_fmpy(identifier, built_fmus, fmu
     with FmuFile(built_fmus[identifier]) as fmu:
         experiment, _, _, step = experiment_for(fmu)
         # Inputs held at the values they reach at the end of the cross-check run
-        # (vehicle_fmus.crosscheck), so the FMU is driven away from its start state.
+        # (track_cosim.crosscheck), so the FMU is driven away from its start state.
         inputs = {name: table[-1][1] for name, table in experiment.inputs.items()}
         variables = fmu.variables
         sets = {variables[name].valueReference: value for name, value in inputs.items()}

@@ -18,7 +18,7 @@ import math
 import pytest
 from fmpy.fmi2 import fmi2Real, fmi2ValueReference
 
-from fmu_kit.host import FMICallException
+from cosim.host import FMICallException
 
 ERROR = 3
 IDENTIFIERS = ("TrackModule", "Chassis", "CletracTransmission")

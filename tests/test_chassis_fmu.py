@@ -10,7 +10,7 @@ import zipfile
 import pytest
 from fmpy.validation import validate_fmu
 
-from fmu_kit.host import FMICallException
+from cosim.host import FMICallException
 from vehicle_fmus.chassis import SIDES, Chassis, ChassisParameters, TrackForces
 from vehicle_fmus.chassis_fmu import BODY_OUTPUTS, TRACK_OUTPUTS
 

@@ -10,7 +10,7 @@ import zipfile
 import pytest
 from fmpy.validation import validate_fmu
 
-from fmu_kit.host import FMICallException
+from cosim.host import FMICallException
 from vehicle_fmus.cletrac import CletracParameters, Inputs, advance, coupled_torques, speeds, start
 from vehicle_fmus.cletrac_fmu import INPUT_NAMES
 

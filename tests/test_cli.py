@@ -201,7 +201,7 @@ def test_ctrl_c_stops_a_run_and_keeps_what_it_computed(dist, tmp_path):
 
 @pytest.mark.parametrize("group", [False, True], ids=["the client", "the process group (a terminal's Ctrl-C)"])
 def test_ctrl_c_stops_a_sweep_says_what_is_saved_and_a_rerun_resumes(dist, tmp_path, group):
-    from vehicle_fmus.sweep import read_table
+    from track_cosim.sweep import read_table
 
     command = [sys.executable, "-m", "vehicle_fmus", "sweep", "brake-steer", "--dist", str(dist), "--workers", "2",
                "--grid", "speed=3:5:30", "--set", "step=0.002", "--set", "stop=4", "--out", str(tmp_path)]

@@ -6,7 +6,7 @@ These tests check that this install really runs compiled code, that no
 compiled module is older than its source (an edited module that was not
 recompiled would silently run the old code), that the FMUs carry the
 physics they bundle compiled under their private module names
-(:mod:`fmu_kit.compiling`) and really run it, and that compiled and
+(:mod:`fmu_build.compiling`) and really run it, and that compiled and
 interpreted code give bit-identical results on the force law, the belt step
 and a whole vehicle run.
 """
@@ -26,7 +26,7 @@ from pathlib import Path
 import pytest
 
 import build
-from fmu_kit.packaging import plan_bundle
+from fmu_build.packaging import plan_bundle
 from physics_trace import PHYSICS_MODULES
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -109,7 +109,7 @@ def _trace(root: Path, ssp: Path) -> dict:
 @needs_compiled
 def test_compiled_and_interpreted_physics_give_identical_results(built_fmus, tmp_path):
     interpreted = tmp_path / "interpreted"
-    for package in ("track_fmu", "vehicle_fmus", "fmu_kit"):
+    for package in ("fmu_kit", "fmu_build", "track_fmu", "vehicle_fmus", "cosim", "track_cosim", "cosim_bench"):
         shutil.copytree(ROOT / package, interpreted / package,
                         ignore=shutil.ignore_patterns("__pycache__", "*.so"))
     for script in ("build.py", "setup.py"):

@@ -16,7 +16,7 @@ from fmpy import read_model_description, simulate_fmu
 from fmpy.util import read_csv, read_ref_opt_file, validate_result
 
 import build
-from vehicle_fmus.crosscheck import EXPERIMENTS
+from track_cosim.crosscheck import EXPERIMENTS
 
 
 @pytest.mark.parametrize("identifier", [identifier for identifier, _, _ in build.FMUS])

@@ -16,7 +16,7 @@ import math
 
 import pytest
 
-from fmu_kit.host import FMICallException
+from cosim.host import FMICallException
 
 ERROR = 3
 IDENTIFIERS = ("TrackModule", "Chassis", "CletracTransmission", "Driver")

@@ -1,4 +1,4 @@
-"""The shim's direct calls to fmu_kit slaves (``fmu_kit/shim/fmi2_shim.c``, "Direct calls").
+"""The shim's direct calls to fmu_kit slaves (``fmu_build/shim/fmi2_shim.c``, "Direct calls").
 
 fmi2GetReal, fmi2GetInteger, fmi2SetReal, fmi2SetInteger and fmi2DoStep of an
 fmu_kit FMU call the slave's Python methods from the shim instead of through
@@ -19,7 +19,7 @@ import pytest
 from fmpy.fmi2 import fmi2LastSuccessfulTime
 
 from fmu_kit.slave import FmuSlave
-from vehicle_fmus.scenario import load, run_scenario
+from track_cosim.scenario import load, run_scenario
 
 DIRECT = "call the fmu_kit slave directly"
 OK, ERROR, FATAL = 0, 3, 4

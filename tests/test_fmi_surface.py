@@ -24,7 +24,7 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE,
                        fmi2DoStepStatus, fmi2False, fmi2LastSuccessfulTime, fmi2PendingStatus, fmi2Terminated)
 from fmpy.logging import addLoggerProxy
 
-from fmu_kit.host import FMICallException, FmuFile
+from cosim.host import FMICallException, FmuFile
 
 HOST_SOURCE = Path(__file__).resolve().parent / "c_host_fmus" / "surface_host.c"
 OK, DISCARD, ERROR, FATAL = 0, 2, 3, 4

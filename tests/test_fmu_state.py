@@ -20,7 +20,7 @@ import zlib
 
 import pytest
 
-from fmu_kit.host import FMICallException
+from cosim.host import FMICallException
 
 ERROR = 3
 IDENTIFIERS = ("TrackModule", "Chassis", "CletracTransmission")

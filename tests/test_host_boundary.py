@@ -3,7 +3,7 @@
 Every test runs the project's real FMUs in C hosts compiled here
 (tests/c_host_fmus/) and started with an empty environment (``env -i``), so
 the FMU's shim has to find and start a CPython by itself
-(fmu_kit/shim/fmukit_python.c):
+(fmu_build/shim/fmukit_python.c):
 
 - two different FMUs cold-instantiated from two threads at once start one
   interpreter, 20 times in a row, with the outputs of a serial run;
@@ -30,8 +30,8 @@ import pytest
 
 from fmpy import read_model_description
 
-from fmu_kit import shim
-from fmu_kit.host import FmuFile
+from fmu_build import shim
+from cosim.host import FmuFile
 
 pytestmark = pytest.mark.slow  # long runs, subprocesses or third-party tools: not in the quick run
 
@@ -206,7 +206,7 @@ def test_resource_folder_with_spaces_and_non_ascii_characters_in_the_c_locale(ho
 
 _FMPY_THREADS = '''
 import sys, threading
-from fmu_kit.host import FmuFile
+from cosim.host import FmuFile
 files = {name: FmuFile(path) for name, path in zip(("TrackModule", "Chassis"), sys.argv[1:3])}
 barrier, results = threading.Barrier(2), {}
 

@@ -20,7 +20,7 @@ test tools, present there, would satisfy imports no user has).
 The commands then run in a temporary folder that is not the clone, with
 ``XDG_CACHE_HOME`` at an empty folder of their own, so the shim and the
 mypyc extensions are compiled afresh and the per-user build of the FMUs
-(:func:`vehicle_fmus.building.default_dist`) is really made on first use.
+(:func:`track_cosim.building.default_dist`) is really made on first use.
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ SYSTEMS = ("TrackedVehicle", "TrackedVehicleWithDriver")
 BUILT = [f"{name}.fmu" for name in FMUS] + [f"{name}.ssp" for name in SYSTEMS]
 CROSS_CHECK = [f"{name}_{suffix}" for name in FMUS for suffix in ("ref.csv", "ref.opt")]
 VERSION = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
-BRAKE_STEER_STEP = 0.01  # vehicle_fmus/scenarios/brake-steer.toml
+BRAKE_STEER_STEP = 0.01  # track_cosim/scenarios/brake-steer.toml
 
 
 @pytest.fixture(scope="module")
@@ -112,7 +112,7 @@ def test_the_installed_command_prints_the_package_version(site):
 
 def test_the_installed_package_carries_no_clone_path(installed):
     done = subprocess.run([str(installed / "python"), "-c",
-                           "import vehicle_fmus, track_fmu, fmu_kit.shim as s; "
+                           "import vehicle_fmus, track_fmu, fmu_build.shim as s; "
                            "print(vehicle_fmus.__file__, track_fmu.__file__, s.SHIM_DIR)"],
                           capture_output=True, text=True, cwd=installed, env=_environment(installed), check=True)
     for where in done.stdout.split():

@@ -28,11 +28,13 @@ from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
 import build
-from fmu_kit.host import FmuFile
-from vehicle_fmus.crosscheck import experiment_for, input_table
-from vehicle_fmus.scenario import load, run_scenario
-from vehicle_fmus.system import SYSTEM_NAME
-from vehicle_fmus.third_party import run_ecos, run_libcosim, scenario_setup
+from cosim.host import FmuFile
+from track_cosim.crosscheck import experiment_for, input_table
+from track_cosim.scenario import load, run_scenario
+from track_cosim.vehicle import SYSTEM_NAME
+from cosim.third_party import run_ecos, run_libcosim
+from track_cosim.scenario import scenario_setup
+from track_cosim.vehicle import MOTION
 
 pytestmark = pytest.mark.slow  # long runs, subprocesses or third-party tools: not in the quick run
 
@@ -211,8 +213,8 @@ def brake_steer_runs(built_fmus):
     own = run_scenario(scenario, ssp, step=THIRD_PARTY_STEP, stop_time=stop_time)
     return {
         "own": own,
-        "libcosim": run_libcosim(ssp, start_values, inputs, stop_time, THIRD_PARTY_STEP),
-        "ecos": run_ecos(ssp, start_values, inputs, stop_time, THIRD_PARTY_STEP),
+        "libcosim": run_libcosim(ssp, start_values, inputs, stop_time, THIRD_PARTY_STEP, MOTION),
+        "ecos": run_ecos(ssp, start_values, inputs, stop_time, THIRD_PARTY_STEP, MOTION),
     }
 
 

@@ -2,7 +2,7 @@
 
 pythonfmu imports an FMU's packages by name into the one ``sys.modules`` of
 the process; the FMUs of this project bundle theirs under names private to
-the FMU and its sources (:mod:`fmu_kit.packaging`).  These tests run, through
+the FMU and its sources (:mod:`fmu_build.packaging`).  These tests run, through
 fmpy, in fresh processes (so that every load is the first): a third-party
 pythonfmu FMU bundling a package named ``fmu_kit`` beside the TrackModule in
 both load orders, two TrackModule builds whose sources differ in one

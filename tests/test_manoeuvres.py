@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vehicle_fmus import cli, manoeuvres, report
-from vehicle_fmus.stationary import critical_speed, largest_ratio, stability, steady_turn, steady_turns
+from track_cosim import cli, manoeuvres, report
+from track_cosim.stationary import critical_speed, largest_ratio, stability, steady_turn, steady_turns
 
 pytestmark = pytest.mark.slow  # long runs, subprocesses or third-party tools: not in the quick run
 

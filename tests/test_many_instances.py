@@ -159,7 +159,7 @@ def test_a_process_exits_cleanly_when_an_entry_module_outlives_sys_modules(built
     script.write_text(textwrap.dedent(f"""
         import sys
         sys.path.insert(0, {str(ROOT)!r})
-        from fmu_kit.host import FmuFile
+        from cosim.host import FmuFile
         for path in sys.argv[1:]:
             fmu = FmuFile(path)
             for k in range(3):

@@ -1,10 +1,10 @@
 """An FMU that fails by itself mid-run stops the master cleanly.
 
 The test double ``tests/fault_fmu`` (FaultInjector) is built with
-:func:`fmu_kit.packaging.build_fmu` like the real FMUs (same shim, same
+:func:`fmu_build.packaging.build_fmu` like the real FMUs (same shim, same
 pythonfmu) and added as instance ``faulty`` to the vehicle system
 (TrackedVehicle.ssp as built), fed by ``track_left.F_L``.  At
-``faulty.fail_time`` its step fails.  Through :class:`vehicle_fmus.master.Master`
+``faulty.fail_time`` its step fails.  Through :class:`cosim.master.Master`
 and through the ``track-cosim`` CLI: the run stops with the instance and the
 time in the message, every row up to the failure is kept (in the CSV for the
 CLI, exit status 1), and every temporary folder (fmpy's extractions of the SSP
@@ -25,10 +25,10 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the test double's package
 
-from fmu_kit.packaging import build_fmu  # noqa: E402
-from vehicle_fmus import cli  # noqa: E402
-from vehicle_fmus.master import CosimulationError, Master  # noqa: E402
-from vehicle_fmus.ssp import SSC, SSD  # noqa: E402
+from fmu_build.packaging import build_fmu  # noqa: E402
+from track_cosim import cli  # noqa: E402
+from cosim.master import CosimulationError, Master  # noqa: E402
+from cosim.ssp import SSC, SSD  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 STEP = 0.01

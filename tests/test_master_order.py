@@ -2,9 +2,9 @@
 
 import pytest
 
-from vehicle_fmus.master import exchange_levels
-from vehicle_fmus.scenario import available, load, signal
-from vehicle_fmus.system import INSTANCES, Connection, connections
+from cosim.master import exchange_levels
+from track_cosim.scenario import available, load, signal
+from track_cosim.vehicle import INSTANCES, Connection, connections
 
 
 def test_outputs_are_read_only_after_the_inputs_they_depend_on_are_set():

@@ -1,4 +1,4 @@
-"""The summary figures of :mod:`vehicle_fmus.metrics` against closed forms, and the report and a sweep
+"""The summary figures of :mod:`track_cosim.metrics` against closed forms, and the report and a sweep
 agreeing on the same run."""
 
 from __future__ import annotations
@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
-from vehicle_fmus import manoeuvres, metrics
+from track_cosim import manoeuvres, metrics
 from vehicle_fmus.cletrac import CletracParameters
-from vehicle_fmus.metrics import SettleCriterion, cg_path_radius, drum_stop_time, settling
-from vehicle_fmus.scenario import load, run_scenario
-from vehicle_fmus.sweep import run_point
+from track_cosim.metrics import SettleCriterion, cg_path_radius, drum_stop_time, settling
+from track_cosim.scenario import load, run_scenario
+from track_cosim.sweep import run_point
 
 CRITERION = SettleCriterion()
 

@@ -17,8 +17,8 @@ import pyarrow.parquet as pq
 import pytest
 from fmpy import read_model_description
 
-from vehicle_fmus.master import Master, read_csv
-from vehicle_fmus.ssp import read_system
+from cosim.master import Master, read_csv
+from cosim.ssp import read_system
 
 pytestmark = pytest.mark.slow  # long runs, subprocesses or third-party tools: not in the quick run
 
@@ -78,7 +78,7 @@ def test_the_units_row_is_the_model_descriptions_units(dist, tmp_path):
 
 
 def test_the_parquet_fields_carry_the_units(dist, tmp_path):
-    from vehicle_fmus.sweep import FIGURE_UNITS, parse_axis, read_table, run_sweep
+    from track_cosim.sweep import FIGURE_UNITS, parse_axis, read_table, run_sweep
 
     report = run_sweep("straight", [parse_axis("chassis.m=12000,14000")], dist / "TrackedVehicle.ssp", tmp_path,
                        fixed={"stop_time": 0.2}, workers=1, progress=False, pictures=False)
@@ -144,7 +144,7 @@ def test_quiet_prints_nothing_on_success(dist, tmp_path):
 def test_the_progress_bar_shows_on_a_terminal_only():
     import io
 
-    from vehicle_fmus.usage import progress_bar
+    from track_cosim.usage import progress_bar
 
     class Terminal(io.StringIO):
         def isatty(self):

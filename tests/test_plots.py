@@ -20,10 +20,10 @@ import pyarrow.parquet as pq  # noqa: E402
 import pytest  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 
-from track_fmu.verify import verification_figure  # noqa: E402
-from vehicle_fmus import sweep  # noqa: E402
-from vehicle_fmus.master import Result  # noqa: E402
-from vehicle_fmus.plots import run_figure  # noqa: E402
+from track_cosim.verify_track import verification_figure  # noqa: E402
+from track_cosim import sweep  # noqa: E402
+from cosim.master import Result  # noqa: E402
+from track_cosim.plots import run_figure  # noqa: E402
 
 RUN_COLUMNS = ["time", "chassis.X", "chassis.Y", "chassis.r", "chassis.speed",
                *(f"track_{side}.{force}" for side in ("left", "right") for force in ("F_L", "F_T", "M_z"))]
@@ -201,7 +201,7 @@ def test_the_sweep_family_path_panels_hold_the_settled_circles(tmp_path, monkeyp
 def test_the_brake_steer_family_legend_is_off_the_panels_and_equal_runs_show(tmp_path, monkeypatch):
     from types import SimpleNamespace
 
-    from vehicle_fmus.manoeuvres import _family_figure
+    from track_cosim.manoeuvres import _family_figure
 
     n = 301
     t = np.linspace(0.0, 20.0, n)

@@ -1,4 +1,4 @@
-"""Tests of the fmi2 C shim (fmu_kit/shim/fmi2_shim.c, fmu_kit/shim.py).
+"""Tests of the fmi2 C shim (fmu_build/shim/fmi2_shim.c, fmu_build/shim.py).
 
 Test FMUs are built from the slaves in tests/shim_host/ with pythonfmu and
 then run through fmpy's FMU2Slave (a real importer in this Python process) and
@@ -25,8 +25,8 @@ from fmpy.fmi2 import fmi2LastSuccessfulTime
 from fmpy.validation import validate_fmu
 from pythonfmu.builder import FmuBuilder
 
-from fmu_kit import shim
-from fmu_kit.host import FmuFile, FmuInstance
+from fmu_build import shim
+from cosim.host import FmuFile, FmuInstance
 
 HERE = Path(__file__).resolve().parent
 HOST_DIR = HERE / "shim_host"

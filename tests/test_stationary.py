@@ -11,11 +11,11 @@ import pytest
 from scipy.optimize import root
 
 from track_fmu.track import Track, TrackParameters
-from vehicle_fmus import cli
+from track_cosim import cli
 from vehicle_fmus.chassis import Chassis, ChassisParameters, ChassisState
 from vehicle_fmus.cletrac import CletracParameters, generalized_forces, stationary_torques
-from vehicle_fmus.scenario import load, run_scenario
-from vehicle_fmus.stationary import (NoStationaryTurn, brake_steer_torques, critical_speed, largest_ratio,
+from track_cosim.scenario import load, run_scenario
+from track_cosim.stationary import (NoStationaryTurn, brake_steer_torques, critical_speed, largest_ratio,
                                      stability, steady_turn, steady_turn_radius, steady_turns)
 
 pytestmark = pytest.mark.slow  # long runs, subprocesses or third-party tools: not in the quick run

@@ -12,10 +12,10 @@ import pyarrow.parquet as pq
 import pytest
 from distributed import Client
 
-from vehicle_fmus import cli
-from vehicle_fmus.scenario import load
-from vehicle_fmus.stationary import steady_turn
-from vehicle_fmus.sweep import (Axis, benchmark, configure, critical_speed,
+from track_cosim import cli
+from track_cosim.scenario import load
+from track_cosim.stationary import steady_turn
+from track_cosim.sweep import (Axis, benchmark, configure, critical_speed,
                                 grid_points, local_cluster, parse_axis, read_table, run_point, run_sweep)
 
 pytestmark = pytest.mark.slow  # long runs, subprocesses or third-party tools: not in the quick run

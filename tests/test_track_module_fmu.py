@@ -10,7 +10,7 @@ import zipfile
 import pytest
 from fmpy.validation import validate_fmu
 
-from fmu_kit.host import FMICallException
+from cosim.host import FMICallException
 from track_fmu.drive import step_derivatives
 from track_fmu.track import Track, TrackParameters
 from track_fmu.track_module_fmu import STEP_DERIVATIVES, MAX_WHEELS

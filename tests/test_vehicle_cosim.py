@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from track_fmu.load_distribution import contact_positions
-from vehicle_fmus import cli
+from track_cosim import cli
 from vehicle_fmus.chassis import ChassisParameters
-from vehicle_fmus.master import Master
-from vehicle_fmus.scenario import Scenario, load, run_scenario
+from cosim.master import Master
+from track_cosim.scenario import Scenario, load, run_scenario
 
 CHASSIS = ChassisParameters()
 WEIGHT = CHASSIS.m * CHASSIS.g
@@ -134,7 +134,7 @@ def test_cli_writes_csv_and_plot(ssp, tmp_path):
 
 def test_runs_on_reset_instances_equal_fresh_runs(ssp):
     """run_scenarios reuses the instances through fmi2Reset: each run is the same as a fresh one."""
-    from vehicle_fmus.scenario import run_scenarios
+    from track_cosim.scenario import run_scenarios
 
     brake, straight = load("brake-steer"), load("straight")
     reused = run_scenarios([brake, straight, brake], ssp, stop_time=1.0)

@@ -1,6 +1,6 @@
 """FaultInjector: an FMU that fails by itself at a time given as a parameter (a test double).
 
-Built with :func:`fmu_kit.packaging.build_fmu` exactly as the real FMUs, so it
+Built with :func:`fmu_build.packaging.build_fmu` exactly as the real FMUs, so it
 runs through the same C shim and pythonfmu.  It integrates its input
 (``y = integral of u dt``) and reports its own time ``t``; the first
 ``fmi2DoStep`` from a communication point ``t >= fail_time`` fails, in one of

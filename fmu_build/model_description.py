@@ -1,0 +1,133 @@
+"""The FMI 2.0 model description of an FMU shell, written from its variable list.
+
+pythonfmu 0.7 writes a model description without units, without output
+dependencies and without InitialUnknowns (fmpy's validation rejects every
+pythonfmu FMU for the last).  This module writes the whole file instead, to
+the standard of the Modelica Reference-FMUs:
+
+- UnitDefinitions with the SI base-unit exponents of every unit used, and the
+  unit on every Real;
+- causality, variability and (where FMI 2.0 allows it) initial on every
+  variable, start values on parameters and inputs;
+- ModelStructure: every output with its real direct-feedthrough
+  ``dependencies`` (from ``Variable.depends_on``) and the complete
+  InitialUnknowns list (every output; they depend on their inputs and on the
+  parameters);
+- truthful co-simulation capabilities: variable step size, FMU state get/set
+  and serialisation (the shells store every internal state), no execution
+  tool needed (the FMI shim loads the Python the FMU was built with).
+
+The GUID is derived from the content, so an unchanged FMU builds to the same
+model description.
+"""
+
+from __future__ import annotations
+
+import uuid
+from xml.dom import minidom
+from xml.etree.ElementTree import Element, SubElement, tostring
+
+from fmu_kit.variables import INPUT, OUTPUT, PARAMETER, REAL, UNITS, Variable
+
+_GUID_NAMESPACE = uuid.UUID("6f7f3c1e-8f1a-4d1e-9a57-1f3a5c2b7d10")
+
+CO_SIMULATION_CAPABILITIES = {
+    "needsExecutionTool": "false",
+    "canHandleVariableCommunicationStepSize": "true",
+    "canInterpolateInputs": "false",
+    "maxOutputDerivativeOrder": "0",
+    "canRunAsynchronuously": "false",
+    "canBeInstantiatedOnlyOncePerProcess": "false",
+    "canNotUseMemoryManagementFunctions": "true",
+    "canGetAndSetFMUstate": "true",
+    "canSerializeFMUstate": "true",
+    "providesDirectionalDerivative": "false",
+}
+
+LOG_CATEGORIES = {
+    "logStatusWarning": "Messages with status fmi2Warning.",
+    "logStatusDiscard": "Messages with status fmi2Discard.",
+    "logStatusError": "Messages with status fmi2Error: the variable, the value and why it was refused.",
+    "logStatusFatal": "Messages with status fmi2Fatal.",
+    "logAll": "All messages.",
+}
+
+
+def _number(value) -> str:
+    """A start value as FMI writes it: integers plain, reals with 17 significant digits."""
+    if isinstance(value, int):
+        return str(value)
+    return repr(float(value))
+
+
+def model_description(slave_class, model_identifier: str, generation_tool: str) -> bytes:
+    """The modelDescription.xml of an :class:`fmu_kit.slave.FmuSlave` subclass, as UTF-8 bytes."""
+    variables: tuple[Variable, ...] = slave_class.VARIABLES
+    root = Element("fmiModelDescription", {
+        "fmiVersion": "2.0",
+        "modelName": model_identifier,
+        "guid": "",
+        "description": getattr(slave_class, "description", "") or "",
+        "generationTool": generation_tool,
+        "variableNamingConvention": "structured",
+        "numberOfEventIndicators": "0",
+    })
+    SubElement(root, "CoSimulation", {"modelIdentifier": model_identifier, **CO_SIMULATION_CAPABILITIES})
+
+    used_units = sorted({v.unit for v in variables if v.type == REAL})
+    units = SubElement(root, "UnitDefinitions")
+    for name in used_units:
+        unit = SubElement(units, "Unit", {"name": name})
+        SubElement(unit, "BaseUnit", {key: str(exp) for key, exp in UNITS[name].items()})
+
+    categories = SubElement(root, "LogCategories")
+    for name, text in LOG_CATEGORIES.items():
+        SubElement(categories, "Category", {"name": name, "description": text})
+
+    experiment = getattr(slave_class, "default_experiment", None)
+    if experiment is not None:
+        SubElement(root, "DefaultExperiment", {
+            key: repr(float(value)) for key, value in (
+                ("startTime", experiment.start_time), ("stopTime", experiment.stop_time),
+                ("tolerance", experiment.tolerance), ("stepSize", experiment.step_size))
+            if value is not None
+        })
+
+    model_variables = SubElement(root, "ModelVariables")
+    for vr, v in enumerate(variables):
+        attributes = {"name": v.name, "valueReference": str(vr), "description": v.description,
+                      "causality": v.causality, "variability": v.variability}
+        if v.initial is not None:
+            attributes["initial"] = v.initial
+        scalar = SubElement(model_variables, "ScalarVariable", attributes)
+        type_attributes = {}
+        if v.unit is not None:
+            type_attributes["unit"] = v.unit
+        if v.minimum is not None:
+            type_attributes["min"] = _number(v.minimum)
+        if v.maximum is not None:
+            type_attributes["max"] = _number(v.maximum)
+        if v.causality in (PARAMETER, INPUT):
+            type_attributes["start"] = _number(v.start)
+        SubElement(scalar, v.type, type_attributes)
+
+    index = {v.name: i + 1 for i, v in enumerate(variables)}  # ScalarVariable indices are 1-based
+    parameters = [index[v.name] for v in variables if v.causality == PARAMETER]
+    structure = SubElement(root, "ModelStructure")
+    outputs = SubElement(structure, "Outputs")
+    initial_unknowns = SubElement(structure, "InitialUnknowns")
+    for v in variables:
+        if v.causality != OUTPUT:
+            continue
+        inputs = sorted(index[name] for name in v.depends_on)
+        SubElement(outputs, "Unknown", {"index": str(index[v.name]),
+                                        "dependencies": " ".join(map(str, inputs))})
+        SubElement(initial_unknowns, "Unknown", {
+            "index": str(index[v.name]),
+            "dependencies": " ".join(map(str, sorted(inputs + parameters))),
+        })
+
+    text = tostring(root, encoding="unicode")
+    root.set("guid", "{%s}" % uuid.uuid5(_GUID_NAMESPACE, text))
+    pretty = minidom.parseString(tostring(root, encoding="unicode")).toprettyxml(indent="  ", encoding="UTF-8")
+    return pretty

@@ -1,0 +1,1722 @@
+/*
+ * fmi2_shim.c - FMI 2.0 Co-Simulation front end for pythonfmu FMUs.
+ *
+ * This library becomes binaries/linux64/<modelIdentifier>.so of an FMU built
+ * by pythonfmu 0.7.0.  It forwards every fmi2 call to the original pythonfmu
+ * library, which fmu_build.shim.install_shim() stores beside it as
+ * binaries/linux64/pythonfmu-export.so, and adds what that library lacks:
+ *
+ *  1. Status from log messages.  pythonfmu turns every Python exception into
+ *     fmi2Fatal and has no way to return fmi2Error.  The shim therefore
+ *     creates the inner instance with its own logger and loggingOn = true:
+ *     while a forwarded call runs, every message the inner library logs with
+ *     status S raises that call's result to max(result, S).  A slave calling
+ *     self.log(msg, Fmi2Status.error) thus makes the current call return
+ *     fmi2Error (and a do_step that logs an error and returns False gives
+ *     fmi2Error instead of fmi2Discard).
+ *
+ *  2. A self-sufficient, isolated Python.  pythonfmu's library leaves the
+ *     Python C-API undefined and expects to be loaded into a Python process.
+ *     Before the inner library is even loaded, the shim has
+ *     libfmukit-python.so.1 (fmukit_python.c, beside the shim, one copy per
+ *     process) make Python available: the process's own, or in a C host a
+ *     CPython it finds (the build's, or a compatible one of the machine),
+ *     loaded RTLD_GLOBAL (so the inner library's undefined Py* symbols
+ *     resolve against it) and started isolated, once per process whatever
+ *     the thread, and never finalised (see "Who owns the interpreter").
+ *
+ *  3. A call-sequence guard: a per-instance state machine following the FMI
+ *     2.0 Co-Simulation state table.  Calls the standard forbids in the
+ *     current state are refused with fmi2Error and a log message and are NOT
+ *     forwarded (pythonfmu would happily run do_step before initialization).
+ *     A refused call does not change the state.  After fmi2Fatal every call
+ *     but fmi2FreeInstance returns fmi2Fatal without being forwarded.
+ *
+ *  4. A safe process exit (see "pythonfmu's exit-time use-after-free").
+ *
+ *  5. Direct calls (see "Direct calls" below): fmi2GetReal, fmi2GetInteger,
+ *     fmi2SetReal, fmi2SetInteger and fmi2DoStep of an fmu_kit slave go
+ *     straight to its Python methods, without pythonfmu's per-call layer.
+ *
+ *  6. Argument checks (see "Arguments" below): no argument a host passes
+ *     aborts or crashes the process, fmi2Instantiate refuses another FMU's
+ *     GUID or resources, and serialised FMU states carry a checksum.
+ *
+ * Who owns the interpreter
+ * ------------------------
+ * Left alone, pythonfmu 0.7.0 initialises Python on first fmi2Instantiate:
+ * a static std::shared_ptr<PyState> starts a worker thread that calls
+ * Py_Initialize (if !Py_IsInitialized()), releases the GIL and waits; when
+ * the PyState is destroyed (library unload or process exit) that thread
+ * calls Py_Finalize.  In a C host this meant Py_Finalize ran on a second
+ * thread in the middle of exit(), tearing down numpy & co. while the rest of
+ * the process was being destroyed, and unloading one FMU would finalise the
+ * interpreter under every other FMU of the process.
+ *
+ * So in a process without an initialised Python the shim's start-up library
+ * initialises it itself, once per process, on the thread calling the first
+ * fmi2Instantiate of any fmu_kit FMU: isolated, without Python signal
+ * handlers (the host keeps SIGINT etc.), then PyEval_SaveThread() to
+ * release the GIL.  Every pythonfmu call
+ * takes the GIL with PyGILState_Ensure, which works on this thread (it finds
+ * the saved thread state) and on any other.  pythonfmu's worker then sees
+ * Py_IsInitialized() and returns at once: it neither initialises nor
+ * finalises anything (checked against PyState::Worker in PythonFMU's
+ * PyState.hpp and the 0.7.0 binary).
+ *
+ * The interpreter is deliberately never finalised, not even at exit.  This
+ * is the usual choice for plugins that embed Python: Py_Finalize cannot be
+ * undone reliably (extension modules such as numpy do not support a second
+ * initialisation), it must not run while any FMU of the process may still
+ * call Python, a plugin cannot know when that is, and at process exit the
+ * operating system reclaims everything anyway.  Skipping it only skips
+ * Python-level atexit handlers and object finalisers at exit.
+ *
+ * In a Python process (fmpy, ...) the shim changes nothing: that process's
+ * interpreter is used and pythonfmu's worker likewise does nothing.
+ *
+ * pythonfmu's exit-time use-after-free
+ * ------------------------------------
+ * pythonfmu 0.7.0 (PySlaveInstance.cpp) releases its static
+ * `std::shared_ptr<PyState> pyState` twice: its C++ destructor is registered
+ * with __cxa_atexit when the library is loaded, and an
+ * __attribute__((destructor)) function (onLibraryUnload ->
+ * finalizePythonInterpreter) does `pyState = nullptr`.  At dlclose the
+ * destructor function runs first and all is well, but at exit() the atexit
+ * handlers run before the ELF destructors (_dl_fini): ~shared_ptr frees the
+ * control block without clearing the pointer, then `pyState = nullptr`
+ * decrements the use count inside the freed block (and would call a
+ * "virtual" dispose through garbage if it read 1).  Whether that corrupts
+ * the heap depends on where malloc put the freed chunk (in a tcache bin the
+ * decremented word is only the tcache key; in the unsorted bin it is the bk
+ * link), which is why C hosts died intermittently after their last call with
+ * "free(): corrupted unsorted chunks": the heap layout, and so the outcome,
+ * changes with things as remote as the length of the FMU's path (valgrind
+ * shows the invalid read in finalizePythonInterpreter every time).  The shim therefore registers an
+ * atexit handler right after loading the inner library (atexit handlers run
+ * last-registered first, so it runs before pythonfmu's ~shared_ptr) that
+ * calls the inner finalizePythonInterpreter: the shared_ptr is then released
+ * once, through the proper path, and is null when the C++ destructor and
+ * onLibraryUnload look at it later.
+ *
+ * Direct calls
+ * ------------
+ * A forwarded fmi2GetReal costs 2-4 us, most of it in pythonfmu 0.7.0's C++
+ * layer: it builds its arguments with Py_BuildValue per value, looks the
+ * method up by a C string, and drains the log queue through four freshly
+ * built attribute names, in every call; the Python method itself costs
+ * about 1 us.  For the five calls a co-simulation master makes at every
+ * step the shim therefore calls the slave's Python methods itself
+ * (get_real, get_integer, set_real, set_integer, do_step), with the same
+ * arguments pythonfmu would pass, through the Python C-API looked up in the
+ * process (dlsym, so the shim stays independent of the Python version).
+ *
+ * The shim needs the Python object for that.  fmu_kit.slave.FmuSlave
+ * records each new slave per thread, and fmu_kit.slave._claim_new_slave()
+ * hands it over, called through the FMU's own entry module (named in
+ * resources/slavemodule.txt, which imports it), so that each FMU reaches its
+ * own copy of fmu_kit: the shim claims once before forwarding fmi2Instantiate
+ * (discarding anything older) and once after, so the object claimed is the
+ * one pythonfmu created in that call, on that thread.  A slave of another
+ * kind is never recorded, and its instance simply forwards every call.
+ * fmi2Reset (which makes pythonfmu create a new object) claims again.
+ *
+ * Everything else stays pythonfmu's: when a direct call leaves messages in
+ * the slave's log queue, the shim forwards an empty fmi2SetReal (a no-op
+ * for every fmu_kit slave), whose end drains the queue through pythonfmu's
+ * own logging, into inner_logger and the call's status.  A Python exception
+ * escaping a direct call (which fmu_kit slaves never let happen) is logged
+ * and gives fmi2Fatal, as it would through pythonfmu.  fmi2GetRealStatus
+ * (fmi2LastSuccessfulTime) is answered from the direct steps.  Setting the
+ * environment variable FMU_KIT_SHIM_FORWARD_ALL=1 before fmi2Instantiate
+ * forwards every call (for comparisons).
+ *
+ * Arguments
+ * ---------
+ * fmi2Instantiate refuses (NULL, with an fmi2Error message when there is a
+ * logger) a NULL instanceName or fmuGUID (pythonfmu would abort the process
+ * building a std::string from NULL), and an FMU mix-up, by this rule: the
+ * host's fmuGUID must equal the GUID fmu_build.shim.install_shim wrote into
+ * <resources>/fmu_guid.txt (so TrackModule's library pointed at Chassis's
+ * resources refuses, and so do resources without the file), and, when this
+ * library finds its own modelDescription.xml at <binary dir>/../../, the
+ * guid attribute of its fmiModelDescription.  NULL functions, a NULL logger
+ * (the FMU then tells nobody) and a NULL or unusable fmuResourceLocation
+ * (<fmu>/resources is taken) are accepted.
+ *
+ * Every other function refuses a NULL pointer it would have to read or
+ * write (vr, value, order, FMUstate, size, status values, ...) with fmi2Error
+ * and a message, and an array length (nvr, nUnknown, nKnown) greater than
+ * the number of ScalarVariable elements of that modelDescription.xml (1 << 20
+ * when it cannot be read): every variable once is the most a call can mean,
+ * and SIZE_MAX would have pythonfmu fail fatally or read far past the array.
+ * These refusals do nothing, not even change the state, like a call out of
+ * order; the nvr test is one comparison, the only cost in the direct calls.
+ * fmi2Get/SetBoolean and fmi2Get/SetString of an FMU without variables of
+ * that type (none of fmu_kit's has any) are answered here: nvr = 0 is
+ * fmi2OK, any reference is fmi2Error naming it, with no change of state
+ * (pythonfmu raises: fmi2Fatal).  A status inquiry the FMU cannot answer,
+ * anything but fmi2GetRealStatus(fmi2LastSuccessfulTime), is fmi2Discard
+ * with a message (FMI 2.0: a status that is not available), again without
+ * a change of state (pythonfmu 0.7.0 says fmi2Error, "not supported").
+ *
+ * A serialised FMU state is "FKS2", the CRC-32 of every byte after it, the
+ * state machine's state, then pythonfmu's bytes; fmi2DeSerializeFMUstate
+ * refuses one whose checksum does not match (a bit flipped anywhere, a cut)
+ * with fmi2Error before anything reaches Python.
+ *
+ * Build: cc -O2 -Wall -Wextra -fPIC -shared fmi2_shim.c -o <id>.so
+ *        -L<dir> -l:libfmukit-python.so.1 -Wl,-rpath,'$ORIGIN' -ldl
+ */
+
+#define _GNU_SOURCE /* dladdr, RTLD_DEFAULT */
+
+#include <dlfcn.h>
+#include <limits.h>
+#include <pthread.h>
+#include <stddef.h>
+#include <stdarg.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+
+#include "fmi2Functions.h"
+#include "fmukit_python.h"
+
+/* File names agreed with fmu_build/shim.py. */
+#define INNER_LIBRARY_NAME  "pythonfmu-export.so"
+#define GUID_FILE_NAME      "fmu_guid.txt"
+
+/* The most values one call may name when the FMU's modelDescription.xml
+   cannot be read (see "Arguments" in the top comment). */
+#define MAX_NVR_WITHOUT_DESCRIPTION ((size_t)1 << 20)
+
+/* ------------------------------------------------------------------------ */
+/* The inner (original pythonfmu) library                                    */
+/* ------------------------------------------------------------------------ */
+
+/* Every inner function the shim forwards to.  X-macro so that the table of
+   pointers and the dlsym loop cannot drift apart. */
+#define INNER_FUNCTIONS(X)                                                    \
+    X(Instantiate) X(FreeInstance) X(SetDebugLogging) X(SetupExperiment)      \
+    X(EnterInitializationMode) X(ExitInitializationMode) X(Terminate)         \
+    X(Reset) X(GetReal) X(GetInteger) X(GetBoolean) X(GetString) X(SetReal)   \
+    X(SetInteger) X(SetBoolean) X(SetString) X(GetFMUstate) X(SetFMUstate)    \
+    X(FreeFMUstate) X(SerializedFMUstateSize) X(SerializeFMUstate)            \
+    X(DeSerializeFMUstate) X(GetDirectionalDerivative)                        \
+    X(SetRealInputDerivatives) X(GetRealOutputDerivatives) X(DoStep)          \
+    X(CancelStep) X(GetStatus) X(GetRealStatus) X(GetIntegerStatus)           \
+    X(GetBooleanStatus) X(GetStringStatus)
+
+typedef struct {
+#define DECLARE_POINTER(name) fmi2##name##TYPE *name;
+    INNER_FUNCTIONS(DECLARE_POINTER)
+#undef DECLARE_POINTER
+} InnerApi;
+
+/* One inner library per shim file (i.e. per FMU); every instance of this FMU
+   shares it.  It is never dlclose'd: unloading it gains nothing, Python may
+   still hold state created through it (the slave's modules, instances leaked
+   after fmi2Fatal), and its library destructor is the one that would finalise
+   the interpreter if pythonfmu had ever initialised it. */
+static InnerApi inner;
+static int inner_loaded;
+static int python_resolved; /* resolve_python() has run (under load_lock) */
+
+/* The inner library's finalizePythonInterpreter (NULL if it has none), called
+   by release_inner_py_state() at exit; see the top comment. */
+static void (*inner_finalize_py_state)(void);
+
+static pthread_mutex_t load_lock = PTHREAD_MUTEX_INITIALIZER;
+
+/* ------------------------------------------------------------------------ */
+/* Per-instance data and the state machine                                   */
+/* ------------------------------------------------------------------------ */
+
+/* States of FMI 2.0 Co-Simulation (section 4.2.4), as bits so that each
+   function can name the set of states it is allowed in.  stepInProgress and
+   stepCanceled never occur (pythonfmu's fmi2DoStep is synchronous) but are
+   kept so the masks read like the standard's table. */
+typedef enum {
+    ST_INSTANTIATED      = 1 << 0,
+    ST_INITIALIZATION    = 1 << 1,
+    ST_STEP_COMPLETE     = 1 << 2,
+    ST_STEP_IN_PROGRESS  = 1 << 3,
+    ST_STEP_FAILED       = 1 << 4,
+    ST_STEP_CANCELED     = 1 << 5,
+    ST_TERMINATED        = 1 << 6,
+    ST_ERROR             = 1 << 7,
+    ST_FATAL             = 1 << 8
+} ShimState;
+
+#define KEEP_STATE 0 /* "no transition" for finish_call() */
+
+/* Allowed-state masks, from the FMI 2.0 Co-Simulation state table. */
+#define MASK_ANY_BUT_FATAL  (ST_INSTANTIATED | ST_INITIALIZATION | ST_STEP_COMPLETE | \
+                             ST_STEP_IN_PROGRESS | ST_STEP_FAILED | ST_STEP_CANCELED | \
+                             ST_TERMINATED | ST_ERROR)
+/* fmi2Reset, fmi2FreeInstance and the FMU-state functions. */
+#define MASK_SETTABLE       (ST_INSTANTIATED | ST_INITIALIZATION | ST_STEP_COMPLETE | \
+                             ST_STEP_FAILED | ST_STEP_CANCELED | ST_TERMINATED | ST_ERROR)
+#define MASK_GET            (ST_INITIALIZATION | ST_STEP_COMPLETE | ST_STEP_FAILED | \
+                             ST_STEP_CANCELED | ST_TERMINATED | ST_ERROR)
+#define MASK_SET            (ST_INSTANTIATED | ST_INITIALIZATION | ST_STEP_COMPLETE)
+#define MASK_OUTPUT_DERIVS  (ST_STEP_COMPLETE | ST_STEP_FAILED | ST_STEP_CANCELED | \
+                             ST_TERMINATED | ST_ERROR)
+#define MASK_TERMINATE      (ST_STEP_COMPLETE | ST_STEP_FAILED)
+#define MASK_GET_STATUS     (ST_STEP_COMPLETE | ST_STEP_IN_PROGRESS | ST_STEP_FAILED | \
+                             ST_TERMINATED)
+
+typedef struct {
+    fmi2Component inner;              /* pythonfmu's instance                  */
+    ShimState state;
+    int inner_fatal;                  /* the inner library itself returned
+                                         fmi2Fatal: its instance is unusable  */
+    char *name;                       /* instance name (our copy)              */
+    size_t max_nvr;                   /* the most values one call may name (see
+                                         "Arguments" in the top comment)      */
+    int counted_variables;            /* max_nvr is the number of variables   */
+    int answers_booleans;             /* the FMU has no Boolean variables: the
+                                         shim answers fmi2Get/SetBoolean      */
+    int answers_strings;              /* ... and String ones                  */
+    char entry[256];                  /* the FMU's entry module (slavemodule.txt) */
+
+    /* The host's logger, kept to forward messages to. */
+    fmi2CallbackLogger host_logger;
+    fmi2ComponentEnvironment host_env;
+    fmi2Boolean host_logging_on;      /* fmi2Instantiate / fmi2SetDebugLogging */
+    size_t n_categories;              /* 0: all categories                     */
+    char **categories;
+
+    /* Callbacks handed to the inner library; componentEnvironment points back
+       at this struct.  pythonfmu keeps the pointer, so it lives here. */
+    fmi2CallbackFunctions inner_callbacks;
+
+    /* Highest status logged by the inner library during the current call. */
+    fmi2Status call_status;
+
+    /* Direct calls (see the top comment): the slave's Python object and its
+       log queue (strong references; NULL: every call is forwarded), and the
+       end of the last direct step, for fmi2LastSuccessfulTime. */
+    void *slave;
+    void *log_queue;
+    int stepped_directly;
+    fmi2Real last_successful_time;
+} Shim;
+
+/* Wrapper around pythonfmu's FMU state that remembers the shim state it was
+   taken in, so that fmi2SetFMUstate restores the state machine as well. */
+typedef struct {
+    fmi2FMUstate inner;
+    ShimState state;
+} ShimFMUstate;
+
+/* Serialized states start with this header: the magic, the CRC-32 of every
+   byte after it, the shim state (both little-endian 32-bit words); see
+   fmi2SerializeFMUstate. */
+#define SERIAL_MAGIC "FKS2"
+#define SERIAL_HEADER_SIZE 12
+#define SERIAL_CHECKED_FROM 8 /* the checksum covers bytes 8 .. size - 1 */
+
+static const char *state_name(ShimState st)
+{
+    switch (st) {
+    case ST_INSTANTIATED:     return "instantiated";
+    case ST_INITIALIZATION:   return "initializationMode";
+    case ST_STEP_COMPLETE:    return "stepComplete";
+    case ST_STEP_IN_PROGRESS: return "stepInProgress";
+    case ST_STEP_FAILED:      return "stepFailed";
+    case ST_STEP_CANCELED:    return "stepCanceled";
+    case ST_TERMINATED:       return "terminated";
+    case ST_ERROR:            return "error";
+    case ST_FATAL:            return "fatal";
+    }
+    return "unknown";
+}
+
+/* ------------------------------------------------------------------------ */
+/* Logging                                                                   */
+/* ------------------------------------------------------------------------ */
+
+/* pythonfmu's log categories, used for the shim's own messages. */
+static const char *category_for(fmi2Status status)
+{
+    switch (status) {
+    case fmi2Warning: return "logStatusWarning";
+    case fmi2Discard: return "logStatusDiscard";
+    case fmi2Error:   return "logStatusError";
+    case fmi2Fatal:   return "logStatusFatal";
+    default:          return "logAll";
+    }
+}
+
+/* Messages with status >= fmi2Warning always reach the host; fmi2OK messages
+   only when the host asked for logging and (if it narrowed the categories
+   with fmi2SetDebugLogging) the category is one it enabled. */
+static int host_wants(const Shim *s, fmi2Status status, const char *category)
+{
+    size_t i;
+    if (s->host_logger == NULL)
+        return 0;
+    if (status != fmi2OK)
+        return 1;
+    if (!s->host_logging_on)
+        return 0;
+    if (s->n_categories == 0)
+        return 1;
+    for (i = 0; category != NULL && i < s->n_categories; i++)
+        if (strcmp(s->categories[i], category) == 0)
+            return 1;
+    return 0;
+}
+
+/* The host logger is printf-like; the text is always passed as the argument
+   of "%s" so that a '%' in a (Python) message cannot be taken as a format. */
+static void emit(fmi2CallbackLogger logger, fmi2ComponentEnvironment env,
+                 const char *instance, fmi2Status status, const char *category,
+                 const char *text)
+{
+    if (logger != NULL)
+        logger(env, instance ? instance : "", status, category ? category : "", "%s",
+               text ? text : "");
+}
+
+static void vformat_and_emit(fmi2CallbackLogger logger, fmi2ComponentEnvironment env,
+                             const char *instance, fmi2Status status,
+                             const char *fmt, va_list ap)
+{
+    char text[2048];
+    vsnprintf(text, sizeof text, fmt, ap);
+    emit(logger, env, instance, status, category_for(status), text);
+}
+
+/* A message from the shim itself about an instance. */
+__attribute__((format(printf, 3, 4)))
+static void shim_log(const Shim *s, fmi2Status status, const char *fmt, ...)
+{
+    va_list ap;
+    if (!host_wants(s, status, category_for(status)))
+        return;
+    va_start(ap, fmt);
+    vformat_and_emit(s->host_logger, s->host_env, s->name, status, fmt, ap);
+    va_end(ap);
+}
+
+/* A message from the shim before an instance exists (fmi2Instantiate). */
+__attribute__((format(printf, 4, 5)))
+static void host_log(const fmi2CallbackFunctions *functions, const char *instance,
+                     fmi2Status status, const char *fmt, ...)
+{
+    va_list ap;
+    if (functions == NULL || functions->logger == NULL)
+        return;
+    va_start(ap, fmt);
+    vformat_and_emit(functions->logger, functions->componentEnvironment, instance, status,
+                     fmt, ap);
+    va_end(ap);
+}
+
+/* The logger given to the inner library.  pythonfmu passes its (already
+   formatted, possibly '%'-containing) message as the format argument with no
+   further arguments, so `message` is used as plain text and never formatted. */
+static void inner_logger(fmi2ComponentEnvironment env, fmi2String instance,
+                         fmi2Status status, fmi2String category, fmi2String message, ...)
+{
+    Shim *s = (Shim *)env;
+    if (s == NULL)
+        return;
+    if (status <= fmi2Fatal && status > s->call_status)
+        s->call_status = status;
+    if (host_wants(s, status, category))
+        emit(s->host_logger, s->host_env, instance ? instance : s->name, status, category,
+             message);
+}
+
+/* ------------------------------------------------------------------------ */
+/* Forwarding helpers                                                        */
+/* ------------------------------------------------------------------------ */
+
+/* Refuse calls on a NULL instance, on a dead (fatal) instance, and in states
+   the standard does not allow them in. */
+static fmi2Status check_call(const Shim *s, const char *fn, unsigned allowed)
+{
+    if (s == NULL)
+        return fmi2Error; /* no instance, hence no logger to tell */
+    if (s->state == ST_FATAL) {
+        shim_log(s, fmi2Fatal, "%s: refused, the instance is in state 'fatal' after an "
+                 "earlier fmi2Fatal; only fmi2FreeInstance is possible", fn);
+        return fmi2Fatal;
+    }
+    if (!(s->state & allowed)) {
+        shim_log(s, fmi2Error, "%s: not allowed in state '%s' (FMI 2.0 co-simulation "
+                 "calling sequence); call ignored", fn, state_name(s->state));
+        return fmi2Error;
+    }
+    return fmi2OK;
+}
+
+/* Opens every forwarding function: defines `s` and returns early when the
+   call is refused. */
+#define GUARD(fn, allowed)                                      \
+    Shim *const s = (Shim *)c;                                  \
+    do {                                                        \
+        fmi2Status guard_status_ = check_call(s, fn, (allowed)); \
+        if (guard_status_ != fmi2OK)                            \
+            return guard_status_;                               \
+    } while (0)
+
+static fmi2Status null_argument(const Shim *s, const char *fn, const char *what)
+{
+    shim_log(s, fmi2Error, "%s: argument %s is NULL", fn, what);
+    return fmi2Error;
+}
+
+#define REQUIRE(fn, ptr)                                \
+    do {                                                \
+        if ((ptr) == NULL)                              \
+            return null_argument(s, fn, #ptr);          \
+    } while (0)
+
+/* An array length no call of this FMU can mean (see "Arguments" in the top
+   comment), refused like a NULL argument: before anything is read, and
+   without a change of state. */
+static fmi2Status too_many_values(const Shim *s, const char *fn, const char *what, size_t n)
+{
+    if (s->counted_variables)
+        shim_log(s, fmi2Error, "%s: %s = %zu is more than the %zu variables of this FMU; "
+                 "call ignored", fn, what, n, s->max_nvr);
+    else
+        shim_log(s, fmi2Error, "%s: %s = %zu is more than %zu, the most values one call "
+                 "may name; call ignored", fn, what, n, s->max_nvr);
+    return fmi2Error;
+}
+
+#define REQUIRE_COUNT(fn, n)                                \
+    do {                                                    \
+        if ((n) > s->max_nvr)                               \
+            return too_many_values(s, fn, #n, (n));         \
+    } while (0)
+
+/* Forwards one inner call: clears the per-call log status, evaluates the
+   call, then merges the logged status into the result. */
+#define FORWARD(call, on_ok, on_discard) \
+    (s->call_status = fmi2OK, finish_call(s, inner.call, (on_ok), (on_discard)))
+
+/* Result = max(inner result, worst logged status); then the state machine:
+   Fatal -> fatal, Error -> error, Discard -> on_discard (if given),
+   OK/Warning -> on_ok (if given). */
+static fmi2Status finish_call(Shim *s, fmi2Status inner_status, unsigned on_ok,
+                              unsigned on_discard)
+{
+    fmi2Status status = inner_status;
+    if (s->call_status > status)
+        status = s->call_status;
+    if (inner_status == fmi2Fatal)
+        s->inner_fatal = 1;
+
+    if (status == fmi2Fatal)
+        s->state = ST_FATAL;
+    else if (status == fmi2Error)
+        s->state = ST_ERROR;
+    else if (status == fmi2Discard && on_discard != KEEP_STATE)
+        s->state = (ShimState)on_discard;
+    else if (status <= fmi2Warning && on_ok != KEEP_STATE)
+        s->state = (ShimState)on_ok;
+    return status;
+}
+
+/* ------------------------------------------------------------------------ */
+/* Direct calls to an fmu_kit slave (see "Direct calls" in the top comment)  */
+/* ------------------------------------------------------------------------ */
+
+typedef void PyObj; /* PyObject, used only through the functions below */
+
+/* The Python C-API functions the direct calls use, looked up in the process
+   once Python is there.  X-macro: (return type, name, parameter list). */
+#define PYTHON_FUNCTIONS(X)                                                   \
+    X(int, PyGILState_Ensure, (void))                                         \
+    X(void, PyGILState_Release, (int))                                        \
+    X(PyObj *, PyUnicode_InternFromString, (const char *))                    \
+    X(PyObj *, PyImport_GetModuleDict, (void))                                \
+    X(PyObj *, PyDict_GetItemString, (PyObj *, const char *))                 \
+    X(PyObj *, PyObject_CallMethodObjArgs, (PyObj *, PyObj *, ...))           \
+    X(PyObj *, PyList_New, (ptrdiff_t))                                       \
+    X(int, PyList_SetItem, (PyObj *, ptrdiff_t, PyObj *))                     \
+    X(PyObj *, PyList_GetItem, (PyObj *, ptrdiff_t))                          \
+    X(ptrdiff_t, PyList_Size, (PyObj *))                                      \
+    X(PyObj *, PyLong_FromUnsignedLong, (unsigned long))                      \
+    X(PyObj *, PyLong_FromLong, (long))                                       \
+    X(long, PyLong_AsLong, (PyObj *))                                         \
+    X(PyObj *, PyFloat_FromDouble, (double))                                  \
+    X(double, PyFloat_AsDouble, (PyObj *))                                    \
+    X(int, PyObject_IsTrue, (PyObj *))                                        \
+    X(PyObj *, PyErr_Occurred, (void))                                        \
+    X(void, PyErr_Fetch, (PyObj **, PyObj **, PyObj **))                      \
+    X(void, PyErr_Clear, (void))                                              \
+    X(PyObj *, PyObject_Repr, (PyObj *))                                      \
+    X(const char *, PyUnicode_AsUTF8, (PyObj *))                              \
+    X(void, Py_DecRef, (PyObj *))
+
+static struct {
+#define DECLARE_PYTHON_POINTER(type, name, parameters) type (*name) parameters;
+    PYTHON_FUNCTIONS(DECLARE_PYTHON_POINTER)
+#undef DECLARE_PYTHON_POINTER
+    PyObj *none;
+    /* Interned method names. */
+    PyObj *claim_new_slave, *get_log_queue, *get_real, *get_integer, *set_real,
+          *set_integer, *do_step;
+} py;
+static int py_ready; /* py is complete: direct calls are possible */
+
+/* Looks up the C-API and interns the method names; called once, with
+   load_lock held, after Python is initialised.  Leaves py_ready 0 when
+   anything is missing (every call is then forwarded, as before). */
+static void resolve_python(void)
+{
+    int gil;
+#define RESOLVE_PYTHON(type, name, parameters)                                \
+    *(void **)(&py.name) = dlsym(RTLD_DEFAULT, #name);                        \
+    if (py.name == NULL)                                                      \
+        return;
+    PYTHON_FUNCTIONS(RESOLVE_PYTHON)
+#undef RESOLVE_PYTHON
+    py.none = dlsym(RTLD_DEFAULT, "_Py_NoneStruct");
+    if (py.none == NULL)
+        return;
+    gil = py.PyGILState_Ensure();
+    py.claim_new_slave = py.PyUnicode_InternFromString("_claim_new_slave");
+    py.get_log_queue = py.PyUnicode_InternFromString("_get_log_queue");
+    py.get_real = py.PyUnicode_InternFromString("get_real");
+    py.get_integer = py.PyUnicode_InternFromString("get_integer");
+    py.set_real = py.PyUnicode_InternFromString("set_real");
+    py.set_integer = py.PyUnicode_InternFromString("set_integer");
+    py.do_step = py.PyUnicode_InternFromString("do_step");
+    py_ready = py.claim_new_slave && py.get_log_queue && py.get_real && py.get_integer
+               && py.set_real && py.set_integer && py.do_step;
+    py.PyErr_Clear();
+    py.PyGILState_Release(gil);
+}
+
+static void py_release(PyObj *object)
+{
+    if (object != NULL)
+        py.Py_DecRef(object);
+}
+
+/* <entry>._claim_new_slave(), the entry module's import of fmu_kit's: the
+   slave this thread created since the last claim (a new reference), or NULL
+   (none, or an entry module that is not fmu_kit's).  Call with the GIL held;
+   leaves no Python error set. */
+static PyObj *claim_new_slave(const char *entry)
+{
+    PyObj *module = py.PyDict_GetItemString(py.PyImport_GetModuleDict(), entry);
+    PyObj *slave = module ? py.PyObject_CallMethodObjArgs(module, py.claim_new_slave, NULL)
+                          : NULL;
+    py.PyErr_Clear();
+    if (slave == py.none) {
+        py_release(slave);
+        slave = NULL;
+    }
+    return slave;
+}
+
+/* Drops the instance's references to its slave (GIL taken here). */
+static void release_slave(Shim *s)
+{
+    int gil;
+    if (s->slave == NULL)
+        return;
+    gil = py.PyGILState_Ensure();
+    py_release(s->slave);
+    py_release(s->log_queue);
+    py.PyGILState_Release(gil);
+    s->slave = s->log_queue = NULL;
+}
+
+/* Discards an unclaimed slave of this thread before a forwarded call that
+   creates one (fmi2Instantiate, fmi2Reset). */
+static void forget_new_slave(const Shim *s)
+{
+    int gil;
+    if (!py_ready)
+        return;
+    gil = py.PyGILState_Ensure();
+    py_release(claim_new_slave(s->entry));
+    py.PyGILState_Release(gil);
+}
+
+/* After a forwarded fmi2Instantiate or fmi2Reset (`fn`): takes the slave that
+   call created, unless FMU_KIT_SHIM_FORWARD_ALL is set, and says so in an
+   fmi2OK message (logged if the host asked for logging). */
+static void take_new_slave(Shim *s, const char *fn)
+{
+    const char *forward_all = getenv("FMU_KIT_SHIM_FORWARD_ALL");
+    PyObj *slave, *queue = NULL;
+    int gil;
+    release_slave(s);
+    s->stepped_directly = 0;
+    if (!py_ready)
+        return;
+    gil = py.PyGILState_Ensure();
+    slave = claim_new_slave(s->entry);
+    if (slave != NULL)
+        queue = py.PyObject_CallMethodObjArgs(slave, py.get_log_queue, NULL);
+    py.PyErr_Clear();
+    if (queue == NULL || (forward_all != NULL && strcmp(forward_all, "1") == 0)) {
+        py_release(queue);
+        py_release(slave);
+    } else {
+        s->slave = slave;
+        s->log_queue = queue;
+    }
+    py.PyGILState_Release(gil);
+    if (s->slave != NULL)
+        shim_log(s, fmi2OK, "%s: fmi2GetReal, fmi2GetInteger, fmi2SetReal, fmi2SetInteger and "
+                 "fmi2DoStep call the fmu_kit slave directly", fn);
+}
+
+/* A list of n Python ints (value references or fmi2Integer values) or floats,
+   NULL with a Python error set if it cannot be made. */
+static PyObj *py_list(size_t n, const fmi2ValueReference *refs, const fmi2Integer *integers,
+                      const fmi2Real *reals)
+{
+    PyObj *list = py.PyList_New((ptrdiff_t)n);
+    size_t i;
+    for (i = 0; list != NULL && i < n; i++) {
+        PyObj *item = refs ? py.PyLong_FromUnsignedLong(refs[i])
+                    : integers ? py.PyLong_FromLong(integers[i])
+                    : py.PyFloat_FromDouble(reals[i]);
+        if (item == NULL || py.PyList_SetItem(list, (ptrdiff_t)i, item) != 0) {
+            py_release(list);
+            list = NULL;
+        }
+    }
+    return list;
+}
+
+/* Ends a direct call, with the GIL held: a Python error (there should be
+   none) is logged as fatal; messages the slave logged are noted.  Releases
+   the GIL, then has pythonfmu deliver those messages (see the top comment),
+   which raises s->call_status as in a forwarded call. */
+static void end_direct_call(Shim *s, const char *fn, int gil)
+{
+    int logged = py.PyList_Size(s->log_queue) > 0;
+    if (py.PyErr_Occurred() != NULL) {
+        PyObj *type = NULL, *value = NULL, *traceback = NULL, *text;
+        const char *utf8;
+        py.PyErr_Fetch(&type, &value, &traceback);
+        text = py.PyObject_Repr(value ? value : type);
+        utf8 = text ? py.PyUnicode_AsUTF8(text) : NULL;
+        shim_log(s, fmi2Fatal, "%s: the slave raised %s", fn, utf8 ? utf8 : "an exception");
+        s->call_status = fmi2Fatal;
+        py_release(text);
+        py_release(type);
+        py_release(value);
+        py_release(traceback);
+        py.PyErr_Clear();
+    }
+    py.PyGILState_Release(gil);
+    if (logged)
+        inner.SetReal(s->inner, NULL, 0, NULL);
+}
+
+/* get_real / get_integer: fills `reals` or `integers` (one of them NULL). */
+static void direct_get(Shim *s, const char *fn, PyObj *method, const fmi2ValueReference vr[],
+                       size_t nvr, fmi2Real reals[], fmi2Integer integers[])
+{
+    int gil = py.PyGILState_Ensure();
+    PyObj *refs = py_list(nvr, vr, NULL, NULL);
+    PyObj *result = refs ? py.PyObject_CallMethodObjArgs(s->slave, method, refs, NULL) : NULL;
+    size_t i;
+    py_release(refs);
+    if (result != NULL && py.PyList_Size(result) >= (ptrdiff_t)nvr) {
+        for (i = 0; i < nvr && py.PyErr_Occurred() == NULL; i++) {
+            PyObj *item = py.PyList_GetItem(result, (ptrdiff_t)i);
+            if (reals != NULL)
+                reals[i] = py.PyFloat_AsDouble(item);
+            else
+                integers[i] = (fmi2Integer)py.PyLong_AsLong(item);
+        }
+    } else if (result != NULL && py.PyErr_Occurred() == NULL) {
+        shim_log(s, fmi2Fatal, "%s: the slave returned fewer than %zu values", fn, nvr);
+        s->call_status = fmi2Fatal;
+    }
+    py_release(result);
+    end_direct_call(s, fn, gil);
+}
+
+/* set_real / set_integer of `reals` or `integers` (one of them NULL). */
+static void direct_set(Shim *s, const char *fn, PyObj *method, const fmi2ValueReference vr[],
+                       size_t nvr, const fmi2Real reals[], const fmi2Integer integers[])
+{
+    int gil = py.PyGILState_Ensure();
+    PyObj *refs = py_list(nvr, vr, NULL, NULL);
+    PyObj *values = refs ? py_list(nvr, NULL, integers, reals) : NULL;
+    PyObj *result = values ? py.PyObject_CallMethodObjArgs(s->slave, method, refs, values, NULL)
+                           : NULL;
+    py_release(refs);
+    py_release(values);
+    py_release(result);
+    end_direct_call(s, fn, gil);
+}
+
+/* do_step: fmi2OK if it returned True, fmi2Discard if False (as pythonfmu). */
+static fmi2Status direct_step(Shim *s, fmi2Real time, fmi2Real step)
+{
+    int gil = py.PyGILState_Ensure();
+    PyObj *t = py.PyFloat_FromDouble(time), *h = py.PyFloat_FromDouble(step);
+    PyObj *result = t && h ? py.PyObject_CallMethodObjArgs(s->slave, py.do_step, t, h, NULL)
+                           : NULL;
+    int done = result ? py.PyObject_IsTrue(result) : 0;
+    py_release(t);
+    py_release(h);
+    py_release(result);
+    end_direct_call(s, "fmi2DoStep", gil);
+    s->stepped_directly = 1;
+    s->last_successful_time = done > 0 ? time + step : time;
+    return done > 0 ? fmi2OK : fmi2Discard;
+}
+
+/* ------------------------------------------------------------------------ */
+/* Locating and loading the inner library and Python                        */
+/* ------------------------------------------------------------------------ */
+
+/* Directory of this shim library (binaries/linux64), via dladdr on one of its
+   own symbols.  Returns 0 on failure. */
+static int own_directory(char *dir, size_t size)
+{
+    Dl_info info;
+    char resolved[PATH_MAX];
+    char *slash;
+    if (dladdr((void *)&own_directory, &info) == 0 || info.dli_fname == NULL)
+        return 0;
+    /* dli_fname is the name the host passed to dlopen, possibly relative. */
+    if (realpath(info.dli_fname, resolved) == NULL)
+        return 0;
+    slash = strrchr(resolved, '/');
+    if (slash == NULL)
+        return 0;
+    *slash = '\0';
+    return snprintf(dir, size, "%s", resolved) < (int)size;
+}
+
+static int hex_value(char ch)
+{
+    if (ch >= '0' && ch <= '9') return ch - '0';
+    if (ch >= 'a' && ch <= 'f') return ch - 'a' + 10;
+    if (ch >= 'A' && ch <= 'F') return ch - 'A' + 10;
+    return -1;
+}
+
+/* file:///a/b%20c, file://localhost/a/b and file:/a/b -> /a/b c.  Returns 0
+   if the URI is not a local file URI. */
+static int uri_to_path(const char *uri, char *path, size_t size)
+{
+    const char *p;
+    size_t n = 0;
+    if (uri == NULL || strncmp(uri, "file:", 5) != 0)
+        return 0;
+    p = uri + 5;
+    if (strncmp(p, "//", 2) == 0) {
+        p += 2;
+        if (strncmp(p, "localhost/", 10) == 0)
+            p += 9;
+        else if (*p != '/')
+            return 0; /* file://host/... : not a local path */
+    }
+    if (*p != '/')
+        return 0;
+    while (*p != '\0') {
+        char ch = *p++;
+        if (ch == '%' && hex_value(p[0]) >= 0 && hex_value(p[1]) >= 0) {
+            ch = (char)(hex_value(p[0]) * 16 + hex_value(p[1]));
+            p += 2;
+        }
+        if (n + 1 >= size)
+            return 0;
+        path[n++] = ch;
+    }
+    while (n > 1 && path[n - 1] == '/') /* no trailing slash */
+        n--;
+    path[n] = '\0';
+    return 1;
+}
+
+/* atexit handler, registered right after the inner library is loaded so
+   that it runs before pythonfmu's own static destructor of its PyState
+   shared_ptr: releases that shared_ptr through finalizePythonInterpreter
+   (which nulls it) instead of letting the C++ destructor free it and
+   finalizePythonInterpreter then write into the freed block (see
+   "pythonfmu's exit-time use-after-free" in the top comment).  The PyState
+   owns no interpreter (the shim or the host does), so this only joins
+   pythonfmu's already finished worker thread.  If the host dlclose's the
+   shim, glibc runs this handler then (atexit in a shared object is tied to
+   it); the inner library stays loaded and creates a new PyState on the next
+   fmi2Instantiate, which is also fine. */
+static void release_inner_py_state(void)
+{
+    if (inner_finalize_py_state != NULL)
+        inner_finalize_py_state();
+}
+
+/* Makes the Python C-API available through the process-wide start-up of
+   libfmukit-python (fmukit_python.c: the process's own Python, or an
+   isolated CPython found for this FMU).  Logs what it says: why not (and
+   returns 0), or a warning. */
+static int ensure_python(const fmi2CallbackFunctions *functions, const char *instance,
+                         const char *resources)
+{
+    char message[8192];
+    int result = fmukit_python_ensure_v1(resources, message, sizeof message);
+    if (result == FMUKIT_PYTHON_FAILED) {
+        host_log(functions, instance, fmi2Error, "fmi2Instantiate: %s", message);
+        return 0;
+    }
+    if (result == FMUKIT_PYTHON_WARNING)
+        host_log(functions, instance, fmi2Warning, "fmi2Instantiate: %s", message);
+    return 1;
+}
+
+/* The first line of <folder>/<name>, without its line end, into `line`
+   (empty for an empty file); returns 0 (and an empty line) if the file
+   cannot be opened. */
+static int read_first_line(const char *folder, const char *name, char *line, size_t size)
+{
+    char file_name[PATH_MAX + 64];
+    FILE *file;
+    line[0] = '\0';
+    snprintf(file_name, sizeof file_name, "%s/%s", folder, name);
+    file = fopen(file_name, "r");
+    if (file == NULL)
+        return 0;
+    if (fgets(line, (int)size, file) == NULL)
+        line[0] = '\0';
+    line[strcspn(line, "\r\n")] = '\0';
+    fclose(file);
+    return 1;
+}
+
+/* The whole of a text file (NUL-terminated, to be freed), NULL if unreadable. */
+static char *read_file(const char *file_name)
+{
+    FILE *file = fopen(file_name, "rb");
+    char *text = NULL;
+    long length;
+    if (file == NULL)
+        return NULL;
+    if (fseek(file, 0, SEEK_END) == 0 && (length = ftell(file)) >= 0
+        && fseek(file, 0, SEEK_SET) == 0 && (text = malloc((size_t)length + 1)) != NULL) {
+        if (fread(text, 1, (size_t)length, file) == (size_t)length) {
+            text[length] = '\0';
+        } else {
+            free(text);
+            text = NULL;
+        }
+    }
+    fclose(file);
+    return text;
+}
+
+/* The number of elements <tag ...> in `xml`. */
+static size_t count_elements(const char *xml, const char *tag)
+{
+    size_t n = 0, len = strlen(tag);
+    const char *p;
+    for (p = strstr(xml, tag); p != NULL; p = strstr(p + len, tag)) {
+        char next = p[len];
+        if (next == ' ' || next == '\t' || next == '\r' || next == '\n' || next == '>'
+            || next == '/')
+            n++;
+    }
+    return n;
+}
+
+/* The value of attribute `name` of the first element <tag ...> in `xml`
+   (without entity decoding: a GUID has none), into `value`.  Returns 0 if
+   there is no such element or attribute. */
+static int xml_attribute(const char *xml, const char *tag, const char *name, char *value,
+                         size_t size)
+{
+    const char *p = strstr(xml, tag), *end;
+    size_t len = strlen(name);
+    if (p == NULL)
+        return 0;
+    end = strchr(p, '>');
+    for (p += strlen(tag); end != NULL && p < end; p++) {
+        const char *q = p + 1 + len;
+        char quote;
+        const char *close;
+        if (!(*p == ' ' || *p == '\t' || *p == '\r' || *p == '\n')
+            || strncmp(p + 1, name, len) != 0)
+            continue;
+        while (*q == ' ' || *q == '\t' || *q == '\r' || *q == '\n')
+            q++;
+        if (*q++ != '=')
+            continue;
+        while (*q == ' ' || *q == '\t' || *q == '\r' || *q == '\n')
+            q++;
+        quote = *q++;
+        if ((quote != '"' && quote != '\'') || (close = strchr(q, quote)) == NULL
+            || close > end || (size_t)(close - q) >= size)
+            return 0;
+        memcpy(value, q, (size_t)(close - q));
+        value[close - q] = '\0';
+        return 1;
+    }
+    return 0;
+}
+
+/* Which FMU the host, this library and the resources belong to (see
+   "Arguments" in the top comment): refuses (0, after logging why) unless
+   fmuGUID equals the GUID the build wrote into the resources and, when this
+   library's own <fmu>/modelDescription.xml is there, its GUID.  Sets the
+   instance's limit on array lengths and whether it answers Boolean and
+   String accesses itself from that modelDescription.xml. */
+static int check_identity(const fmi2CallbackFunctions *functions, const char *instance,
+                          const char *guid, const char *dir, const char *resources, Shim *s)
+{
+    char file_name[PATH_MAX + 64], own[128], theirs[128];
+    char *text;
+
+    s->max_nvr = MAX_NVR_WITHOUT_DESCRIPTION;
+    snprintf(file_name, sizeof file_name, "%s/../../modelDescription.xml", dir);
+    text = read_file(file_name);
+    if (text != NULL) {
+        int found = xml_attribute(text, "<fmiModelDescription", "guid", own, sizeof own);
+        size_t variables = count_elements(text, "<ScalarVariable");
+        if (variables > 0) {
+            s->max_nvr = variables;
+            s->counted_variables = 1;
+            s->answers_booleans = count_elements(text, "<Boolean") == 0;
+            s->answers_strings = count_elements(text, "<String") == 0;
+        }
+        free(text);
+        if (!found) {
+            host_log(functions, instance, fmi2Error, "fmi2Instantiate: %s has no guid "
+                     "attribute; refused", file_name);
+            return 0;
+        }
+        if (strcmp(guid, own) != 0) {
+            host_log(functions, instance, fmi2Error, "fmi2Instantiate: fmuGUID '%s' is not "
+                     "this FMU's GUID '%s' (its modelDescription.xml); refused", guid, own);
+            return 0;
+        }
+    }
+    if (!read_first_line(resources, GUID_FILE_NAME, theirs, sizeof theirs)) {
+        host_log(functions, instance, fmi2Error, "fmi2Instantiate: the resources '%s' are "
+                 "not this FMU's: they have no %s; refused", resources, GUID_FILE_NAME);
+        return 0;
+    }
+    if (strcmp(guid, theirs) != 0) {
+        host_log(functions, instance, fmi2Error, "fmi2Instantiate: the resources '%s' are "
+                 "those of the FMU with GUID '%s', not of this one (fmuGUID '%s'); refused",
+                 resources, theirs, guid);
+        return 0;
+    }
+    return 1;
+}
+
+static int load_inner(const fmi2CallbackFunctions *functions, const char *instance,
+                      const char *dir)
+{
+    char path[PATH_MAX + 32];
+    void *handle;
+
+    snprintf(path, sizeof path, "%s/%s", dir, INNER_LIBRARY_NAME);
+    /* RTLD_LOCAL: every FMU keeps its own copy of pythonfmu's fmi2 symbols. */
+    handle = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    if (handle == NULL) {
+        host_log(functions, instance, fmi2Error, "fmi2Instantiate: cannot load %s: %s",
+                 path, dlerror());
+        return 0;
+    }
+#define RESOLVE(name)                                                              \
+    *(void **)(&inner.name) = dlsym(handle, "fmi2" #name);                         \
+    if (inner.name == NULL) {                                                      \
+        host_log(functions, instance, fmi2Error,                                   \
+                 "fmi2Instantiate: %s does not export fmi2" #name, path);          \
+        return 0;                                                                  \
+    }
+    INNER_FUNCTIONS(RESOLVE)
+#undef RESOLVE
+    /* Optional (other pythonfmu versions may not have it); see
+       release_inner_py_state().  Registered once per load of the shim. */
+    *(void **)(&inner_finalize_py_state) = dlsym(handle, "finalizePythonInterpreter");
+    if (inner_finalize_py_state != NULL && atexit(release_inner_py_state) != 0)
+        inner_finalize_py_state = NULL; /* could not register: nothing to do */
+    inner_loaded = 1;
+    return 1;
+}
+
+/* ------------------------------------------------------------------------ */
+/* FMI 2.0 functions: common                                                 */
+/* ------------------------------------------------------------------------ */
+
+const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+const char *fmi2GetVersion(void) { return fmi2Version; }
+
+static void free_categories(Shim *s)
+{
+    size_t i;
+    for (i = 0; i < s->n_categories; i++)
+        free(s->categories[i]);
+    free(s->categories);
+    s->categories = NULL;
+    s->n_categories = 0;
+}
+
+static void free_shim(Shim *s)
+{
+    free_categories(s);
+    free(s->name);
+    free(s);
+}
+
+fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
+                              fmi2String fmuResourceLocation,
+                              const fmi2CallbackFunctions *functions, fmi2Boolean visible,
+                              fmi2Boolean loggingOn)
+{
+    char dir[PATH_MAX], resources[PATH_MAX], resource_uri[PATH_MAX + 8];
+    int ready;
+    Shim *s, identity = {0};
+
+    /* FMI 2.0 requires both (pythonfmu would abort the process building a
+       std::string from NULL). */
+    if (instanceName == NULL) {
+        host_log(functions, "", fmi2Error, "fmi2Instantiate: instanceName is NULL; refused");
+        return NULL;
+    }
+    if (fmuGUID == NULL) {
+        host_log(functions, instanceName, fmi2Error, "fmi2Instantiate: fmuGUID is NULL; "
+                 "refused");
+        return NULL;
+    }
+    if (fmuType != fmi2CoSimulation) {
+        host_log(functions, instanceName, fmi2Error,
+                 "fmi2Instantiate: this FMU supports Co-Simulation only");
+        return NULL;
+    }
+    if (!own_directory(dir, sizeof dir)) {
+        host_log(functions, instanceName, fmi2Error,
+                 "fmi2Instantiate: cannot determine the location of the FMU binary");
+        return NULL;
+    }
+    /* No (usable) resource URI: fall back to the standard FMU layout
+       <fmu>/binaries/linux64/ -> <fmu>/resources. */
+    if (!uri_to_path(fmuResourceLocation, resources, sizeof resources)
+        && snprintf(resources, sizeof resources, "%s/../../resources", dir)
+               >= (int)sizeof resources) {
+        host_log(functions, instanceName, fmi2Error, "fmi2Instantiate: path too long");
+        return NULL;
+    }
+    if (!check_identity(functions, instanceName, fmuGUID, dir, resources, &identity))
+        return NULL;
+
+    pthread_mutex_lock(&load_lock);
+    ready = inner_loaded || (ensure_python(functions, instanceName, resources)
+                             && load_inner(functions, instanceName, dir));
+    if (ready && !python_resolved) {
+        resolve_python();
+        python_resolved = 1;
+    }
+    pthread_mutex_unlock(&load_lock);
+    if (!ready)
+        return NULL;
+
+    s = calloc(1, sizeof *s);
+    if (s == NULL || (s->name = strdup(instanceName)) == NULL) {
+        free(s);
+        host_log(functions, instanceName, fmi2Error, "fmi2Instantiate: out of memory");
+        return NULL;
+    }
+    if (functions != NULL) {
+        s->host_logger = functions->logger;
+        s->host_env = functions->componentEnvironment;
+    }
+    s->host_logging_on = loggingOn;
+    s->state = ST_INSTANTIATED;
+    s->max_nvr = identity.max_nvr;
+    s->counted_variables = identity.counted_variables;
+    s->answers_booleans = identity.answers_booleans;
+    s->answers_strings = identity.answers_strings;
+    /* the module pythonfmu imports; unreadable: every call is forwarded */
+    read_first_line(resources, "slavemodule.txt", s->entry, sizeof s->entry);
+    {
+        /* The struct has const members: build it, then copy it in place. */
+        fmi2CallbackFunctions callbacks = {
+            inner_logger, calloc, free, NULL, (fmi2ComponentEnvironment)s
+        };
+        memcpy(&s->inner_callbacks, &callbacks, sizeof callbacks);
+    }
+
+    /* pythonfmu only strips "file://" and decodes "%20" itself; hand it the
+       already decoded path so that other escapes and spellings work too. */
+    snprintf(resource_uri, sizeof resource_uri, "file://%s", resources);
+    s->call_status = fmi2OK;
+    forget_new_slave(s);
+    /* loggingOn = true: pythonfmu drops every message, even fatal ones, when
+       logging is off; the shim filters for the host itself. */
+    s->inner = inner.Instantiate(instanceName, fmuType, fmuGUID, resource_uri,
+                                 &s->inner_callbacks, visible, fmi2True);
+    if (s->inner == NULL) {
+        /* pythonfmu has logged the Python error (through inner_logger). */
+        forget_new_slave(s);
+        free_shim(s);
+        return NULL;
+    }
+    take_new_slave(s, "fmi2Instantiate");
+    return s;
+}
+
+void fmi2FreeInstance(fmi2Component c)
+{
+    Shim *s = (Shim *)c;
+    if (s == NULL)
+        return;
+    release_slave(s);
+    if (s->inner_fatal) {
+        /* pythonfmu 0.7.0's handle_py_exception() already released the
+           instance's Python objects (cleanPyObject) without clearing the
+           pointers; its fmi2FreeInstance would release them a second time and
+           crash the process.  So the inner instance is deliberately leaked. */
+        shim_log(s, fmi2OK, "fmi2FreeInstance: inner pythonfmu instance not freed after "
+                 "fmi2Fatal (it cannot be freed safely); leaking it");
+    } else {
+        s->call_status = fmi2OK;
+        inner.FreeInstance(s->inner);
+    }
+    free_shim(s);
+}
+
+fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
+                               const fmi2String categories[])
+{
+    size_t i;
+    GUARD("fmi2SetDebugLogging", MASK_ANY_BUT_FATAL);
+    if (nCategories > 0)
+        REQUIRE("fmi2SetDebugLogging", categories);
+
+    free_categories(s);
+    s->host_logging_on = loggingOn;
+    if (nCategories > 0) {
+        s->categories = calloc(nCategories, sizeof *s->categories);
+        if (s->categories == NULL)
+            return fmi2Error;
+        for (i = 0; i < nCategories; i++) {
+            s->categories[i] = strdup(categories[i] ? categories[i] : "");
+            if (s->categories[i] == NULL) {
+                s->n_categories = i;
+                return fmi2Error;
+            }
+        }
+        s->n_categories = nCategories;
+    }
+    /* Passed through, but with logging on and no category filter: pythonfmu
+       would otherwise also drop error and fatal messages (their categories
+       are logStatusError etc., and exception messages have none), and the
+       shim could no longer derive the status from them. */
+    return FORWARD(SetDebugLogging(s->inner, fmi2True, 0, NULL), KEEP_STATE, KEEP_STATE);
+}
+
+fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined,
+                               fmi2Real tolerance, fmi2Real startTime,
+                               fmi2Boolean stopTimeDefined, fmi2Real stopTime)
+{
+    GUARD("fmi2SetupExperiment", ST_INSTANTIATED);
+    return FORWARD(SetupExperiment(s->inner, toleranceDefined, tolerance, startTime,
+                                   stopTimeDefined, stopTime), KEEP_STATE, KEEP_STATE);
+}
+
+fmi2Status fmi2EnterInitializationMode(fmi2Component c)
+{
+    GUARD("fmi2EnterInitializationMode", ST_INSTANTIATED);
+    return FORWARD(EnterInitializationMode(s->inner), ST_INITIALIZATION, KEEP_STATE);
+}
+
+fmi2Status fmi2ExitInitializationMode(fmi2Component c)
+{
+    GUARD("fmi2ExitInitializationMode", ST_INITIALIZATION);
+    return FORWARD(ExitInitializationMode(s->inner), ST_STEP_COMPLETE, KEEP_STATE);
+}
+
+fmi2Status fmi2Terminate(fmi2Component c)
+{
+    GUARD("fmi2Terminate", MASK_TERMINATE);
+    return FORWARD(Terminate(s->inner), ST_TERMINATED, KEEP_STATE);
+}
+
+fmi2Status fmi2Reset(fmi2Component c)
+{
+    /* pythonfmu re-creates the Python slave object (start values again). */
+    fmi2Status status;
+    GUARD("fmi2Reset", MASK_SETTABLE);
+    forget_new_slave(s);
+    status = FORWARD(Reset(s->inner), ST_INSTANTIATED, KEEP_STATE);
+    take_new_slave(s, "fmi2Reset");
+    return status;
+}
+
+/* fmi2Get/Set{Real,Integer,Boolean,String}: identical apart from the types.
+   The Real and Integer ones call an instance's slave directly when it has
+   one (see the top comment): `direct` is that call. */
+#define VALUE_ACCESS_CHECKS(Name, allowed)                                          \
+        GUARD("fmi2" #Name, allowed);                                               \
+        if (nvr > 0) {                                                              \
+            REQUIRE_COUNT("fmi2" #Name, nvr);                                       \
+            REQUIRE("fmi2" #Name, vr);                                              \
+            REQUIRE("fmi2" #Name, value);                                           \
+        }
+
+#define DEFINE_DIRECT_VALUE_ACCESS(Name, ValueType, allowed, direct)                \
+    fmi2Status fmi2##Name(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, \
+                          ValueType value[])                                        \
+    {                                                                               \
+        VALUE_ACCESS_CHECKS(Name, allowed)                                          \
+        if (s->slave == NULL)                                                       \
+            return FORWARD(Name(s->inner, vr, nvr, value), KEEP_STATE, KEEP_STATE); \
+        s->call_status = fmi2OK;                                                    \
+        direct;                                                                     \
+        return finish_call(s, fmi2OK, KEEP_STATE, KEEP_STATE);                      \
+    }
+
+DEFINE_DIRECT_VALUE_ACCESS(GetReal,    fmi2Real,          MASK_GET,
+                           direct_get(s, "fmi2GetReal", py.get_real, vr, nvr, value, NULL))
+DEFINE_DIRECT_VALUE_ACCESS(GetInteger, fmi2Integer,       MASK_GET,
+                           direct_get(s, "fmi2GetInteger", py.get_integer, vr, nvr, NULL, value))
+DEFINE_DIRECT_VALUE_ACCESS(SetReal,    const fmi2Real,    MASK_SET,
+                           direct_set(s, "fmi2SetReal", py.set_real, vr, nvr, value, NULL))
+DEFINE_DIRECT_VALUE_ACCESS(SetInteger, const fmi2Integer, MASK_SET,
+                           direct_set(s, "fmi2SetInteger", py.set_integer, vr, nvr, NULL, value))
+
+/* A Boolean or String access (nvr > 0) of an FMU without variables of that
+   type (see "Arguments" in the top comment): every reference names no such
+   variable.  Refused with the references named, without a change of state,
+   as pythonfmu would raise (fmi2Fatal). */
+static fmi2Status no_variable_of_type(const Shim *s, const char *fn, const char *type,
+                                      const fmi2ValueReference vr[], size_t nvr)
+{
+    char refs[128];
+    size_t i, used = 0;
+    for (i = 0; i < nvr && i < 8; i++)
+        used += (size_t)snprintf(refs + used, sizeof refs - used, "%s%u", i ? ", " : "",
+                                 (unsigned)vr[i]);
+    if (i < nvr)
+        snprintf(refs + used, sizeof refs - used, ", ... (%zu in all)", nvr);
+    shim_log(s, fmi2Error, "%s: value reference%s %s: this FMU has no %s variables; "
+             "call ignored", fn, nvr > 1 ? "s" : "", refs, type);
+    return fmi2Error;
+}
+
+/* The Boolean and String ones: answered here when the FMU has no variable of
+   the type (`answers`), forwarded otherwise. */
+#define DEFINE_OPTIONAL_VALUE_ACCESS(Name, ValueType, allowed, answers, type)        \
+    fmi2Status fmi2##Name(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, \
+                          ValueType value[])                                        \
+    {                                                                               \
+        VALUE_ACCESS_CHECKS(Name, allowed)                                          \
+        if (!s->answers)                                                            \
+            return FORWARD(Name(s->inner, vr, nvr, value), KEEP_STATE, KEEP_STATE); \
+        if (nvr == 0)                                                               \
+            return fmi2OK;                                                          \
+        return no_variable_of_type(s, "fmi2" #Name, type, vr, nvr);                 \
+    }
+
+DEFINE_OPTIONAL_VALUE_ACCESS(GetBoolean, fmi2Boolean,       MASK_GET, answers_booleans, "Boolean")
+DEFINE_OPTIONAL_VALUE_ACCESS(GetString,  fmi2String,        MASK_GET, answers_strings, "String")
+DEFINE_OPTIONAL_VALUE_ACCESS(SetBoolean, const fmi2Boolean, MASK_SET, answers_booleans, "Boolean")
+DEFINE_OPTIONAL_VALUE_ACCESS(SetString,  const fmi2String,  MASK_SET, answers_strings, "String")
+
+/* ------------------------------------------------------------------------ */
+/* FMU state                                                                 */
+/* ------------------------------------------------------------------------ */
+
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
+{
+    ShimFMUstate *w;
+    fmi2Status status;
+    GUARD("fmi2GetFMUstate", MASK_SETTABLE);
+    REQUIRE("fmi2GetFMUstate", FMUstate);
+
+    w = (ShimFMUstate *)*FMUstate;
+    if (w != NULL) {
+        /* Update an existing state in place: pythonfmu would overwrite (and
+           leak) the old Python object, so release it first. */
+        if (w->inner != NULL) {
+            status = FORWARD(FreeFMUstate(s->inner, &w->inner), KEEP_STATE, KEEP_STATE);
+            if (status > fmi2Warning)
+                return status;
+        }
+    } else if ((w = calloc(1, sizeof *w)) == NULL) {
+        return fmi2Error;
+    }
+    w->inner = NULL;
+    w->state = s->state;
+    status = FORWARD(GetFMUstate(s->inner, &w->inner), KEEP_STATE, KEEP_STATE);
+    if (status > fmi2Warning && *FMUstate == NULL) {
+        free(w);
+        return status;
+    }
+    *FMUstate = w;
+    return status;
+}
+
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate)
+{
+    ShimFMUstate *w = (ShimFMUstate *)FMUstate;
+    GUARD("fmi2SetFMUstate", MASK_SETTABLE);
+    REQUIRE("fmi2SetFMUstate", FMUstate);
+    REQUIRE("fmi2SetFMUstate", w->inner); /* pythonfmu would dereference it */
+    return FORWARD(SetFMUstate(s->inner, w->inner), w->state, KEEP_STATE);
+}
+
+/* Releases a wrapper and pythonfmu's state inside it.  (A static helper, not
+   a call of the exported fmi2FreeFMUstate, which another FMU's library
+   loaded RTLD_GLOBAL could interpose.) */
+static fmi2Status release_state(Shim *s, ShimFMUstate *w)
+{
+    fmi2Status status = fmi2OK;
+    if (w->inner != NULL)
+        status = FORWARD(FreeFMUstate(s->inner, &w->inner), KEEP_STATE, KEEP_STATE);
+    free(w);
+    return status;
+}
+
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
+{
+    fmi2Status status;
+    GUARD("fmi2FreeFMUstate", MASK_SETTABLE);
+    if (FMUstate == NULL || *FMUstate == NULL)
+        return fmi2OK; /* nothing to free (the standard allows NULL) */
+    status = release_state(s, (ShimFMUstate *)*FMUstate);
+    *FMUstate = NULL;
+    return status;
+}
+
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size)
+{
+    ShimFMUstate *w = (ShimFMUstate *)FMUstate;
+    fmi2Status status;
+    GUARD("fmi2SerializedFMUstateSize", MASK_SETTABLE);
+    REQUIRE("fmi2SerializedFMUstateSize", FMUstate);
+    REQUIRE("fmi2SerializedFMUstateSize", size);
+    REQUIRE("fmi2SerializedFMUstateSize", w->inner); /* a failed in-place update */
+    status = FORWARD(SerializedFMUstateSize(s->inner, w->inner, size), KEEP_STATE, KEEP_STATE);
+    if (status <= fmi2Warning)
+        *size += SERIAL_HEADER_SIZE;
+    return status;
+}
+
+/* CRC-32 (IEEE 802.3, reflected polynomial 0xEDB88320, as zlib's crc32) of
+   `size` bytes, continuing from `crc` (0 to start). */
+static uint32_t crc_table[256];
+static pthread_once_t crc_table_once = PTHREAD_ONCE_INIT;
+
+static void make_crc_table(void)
+{
+    uint32_t n, k, c;
+    for (n = 0; n < 256; n++) {
+        for (c = n, k = 0; k < 8; k++)
+            c = c & 1 ? 0xEDB88320u ^ (c >> 1) : c >> 1;
+        crc_table[n] = c;
+    }
+}
+
+static uint32_t crc32_of(const unsigned char *data, size_t size)
+{
+    uint32_t crc = 0xFFFFFFFFu;
+    size_t i;
+    pthread_once(&crc_table_once, make_crc_table);
+    for (i = 0; i < size; i++)
+        crc = crc_table[(crc ^ data[i]) & 0xFF] ^ (crc >> 8);
+    return crc ^ 0xFFFFFFFFu;
+}
+
+static void put_le32(fmi2Byte *at, uint32_t value)
+{
+    int i;
+    for (i = 0; i < 4; i++)
+        at[i] = (fmi2Byte)((value >> (8 * i)) & 0xFF);
+}
+
+static uint32_t get_le32(const fmi2Byte *at)
+{
+    const unsigned char *u = (const unsigned char *)at;
+    return (uint32_t)u[0] | (uint32_t)u[1] << 8 | (uint32_t)u[2] << 16 | (uint32_t)u[3] << 24;
+}
+
+/* Serialized form: "FKS2", the CRC-32 of all that follows it, the shim state,
+   then pythonfmu's bytes (all `size` bytes of the host's buffer are covered,
+   so fmi2DeSerializeFMUstate must get the same size, which FMI 2.0 asks for
+   anyway).  A state changed or cut anywhere is refused there. */
+fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate,
+                                 fmi2Byte serializedState[], size_t size)
+{
+    ShimFMUstate *w = (ShimFMUstate *)FMUstate;
+    fmi2Status status;
+    GUARD("fmi2SerializeFMUstate", MASK_SETTABLE);
+    REQUIRE("fmi2SerializeFMUstate", FMUstate);
+    REQUIRE("fmi2SerializeFMUstate", serializedState);
+    REQUIRE("fmi2SerializeFMUstate", w->inner);
+    if (size < SERIAL_HEADER_SIZE) {
+        shim_log(s, fmi2Error, "fmi2SerializeFMUstate: buffer of %zu bytes is too small",
+                 size);
+        return fmi2Error;
+    }
+    memcpy(serializedState, SERIAL_MAGIC, 4);
+    put_le32(serializedState + 8, (uint32_t)w->state);
+    status = FORWARD(SerializeFMUstate(s->inner, w->inner, serializedState + SERIAL_HEADER_SIZE,
+                                       size - SERIAL_HEADER_SIZE), KEEP_STATE, KEEP_STATE);
+    if (status <= fmi2Warning)
+        put_le32(serializedState + 4,
+                 crc32_of((const unsigned char *)serializedState + SERIAL_CHECKED_FROM,
+                          size - SERIAL_CHECKED_FROM));
+    return status;
+}
+
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[],
+                                   size_t size, fmi2FMUstate *FMUstate)
+{
+    ShimFMUstate *w;
+    uint32_t st, stored, computed;
+    fmi2Status status;
+    GUARD("fmi2DeSerializeFMUstate", MASK_SETTABLE);
+    REQUIRE("fmi2DeSerializeFMUstate", serializedState);
+    REQUIRE("fmi2DeSerializeFMUstate", FMUstate);
+    if (size < SERIAL_HEADER_SIZE || memcmp(serializedState, SERIAL_MAGIC, 4) != 0) {
+        shim_log(s, fmi2Error, "fmi2DeSerializeFMUstate: not a state serialized by this FMU "
+                 "(no \"%s\" header)", SERIAL_MAGIC);
+        return fmi2Error;
+    }
+    stored = get_le32(serializedState + 4);
+    computed = crc32_of((const unsigned char *)serializedState + SERIAL_CHECKED_FROM,
+                        size - SERIAL_CHECKED_FROM);
+    if (stored != computed) {
+        shim_log(s, fmi2Error, "fmi2DeSerializeFMUstate: checksum mismatch (CRC-32 0x%08x "
+                 "stored, 0x%08x of the %zu bytes given): the state is corrupt or truncated; "
+                 "refused", (unsigned)stored, (unsigned)computed, size);
+        return fmi2Error;
+    }
+    st = get_le32(serializedState + 8);
+    if ((st & MASK_SETTABLE) == 0 || (st & (st - 1)) != 0) {
+        shim_log(s, fmi2Error, "fmi2DeSerializeFMUstate: corrupt state header");
+        return fmi2Error;
+    }
+    w = calloc(1, sizeof *w);
+    if (w == NULL)
+        return fmi2Error;
+    w->state = (ShimState)st;
+    status = FORWARD(DeSerializeFMUstate(s->inner, serializedState + SERIAL_HEADER_SIZE,
+                                         size - SERIAL_HEADER_SIZE, &w->inner),
+                     KEEP_STATE, KEEP_STATE);
+    if (status > fmi2Warning) {
+        free(w);
+        return status;
+    }
+    if (*FMUstate != NULL) /* replaces a state the host passed in */
+        release_state(s, (ShimFMUstate *)*FMUstate);
+    *FMUstate = w;
+    return status;
+}
+
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component c,
+                                        const fmi2ValueReference vUnknown_ref[], size_t nUnknown,
+                                        const fmi2ValueReference vKnown_ref[], size_t nKnown,
+                                        const fmi2Real dvKnown[], fmi2Real dvUnknown[])
+{
+    GUARD("fmi2GetDirectionalDerivative", MASK_GET);
+    if (nUnknown > 0) {
+        REQUIRE_COUNT("fmi2GetDirectionalDerivative", nUnknown);
+        REQUIRE("fmi2GetDirectionalDerivative", vUnknown_ref);
+        REQUIRE("fmi2GetDirectionalDerivative", dvUnknown);
+    }
+    if (nKnown > 0) {
+        REQUIRE_COUNT("fmi2GetDirectionalDerivative", nKnown);
+        REQUIRE("fmi2GetDirectionalDerivative", vKnown_ref);
+        REQUIRE("fmi2GetDirectionalDerivative", dvKnown);
+    }
+    return FORWARD(GetDirectionalDerivative(s->inner, vUnknown_ref, nUnknown, vKnown_ref,
+                                            nKnown, dvKnown, dvUnknown),
+                   KEEP_STATE, KEEP_STATE);
+}
+
+/* ------------------------------------------------------------------------ */
+/* FMI 2.0 functions: Co-Simulation                                          */
+/* ------------------------------------------------------------------------ */
+
+/* The arguments of fmi2SetRealInputDerivatives / fmi2GetRealOutputDerivatives. */
+#define DERIVATIVE_CHECKS(fn)               \
+    if (nvr > 0) {                          \
+        REQUIRE_COUNT(fn, nvr);             \
+        REQUIRE(fn, vr);                    \
+        REQUIRE(fn, order);                 \
+        REQUIRE(fn, value);                 \
+    }
+
+fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
+                                       size_t nvr, const fmi2Integer order[],
+                                       const fmi2Real value[])
+{
+    GUARD("fmi2SetRealInputDerivatives", MASK_SET);
+    DERIVATIVE_CHECKS("fmi2SetRealInputDerivatives");
+    return FORWARD(SetRealInputDerivatives(s->inner, vr, nvr, order, value),
+                   KEEP_STATE, KEEP_STATE);
+}
+
+fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
+                                        size_t nvr, const fmi2Integer order[],
+                                        fmi2Real value[])
+{
+    GUARD("fmi2GetRealOutputDerivatives", MASK_OUTPUT_DERIVS);
+    DERIVATIVE_CHECKS("fmi2GetRealOutputDerivatives");
+    return FORWARD(GetRealOutputDerivatives(s->inner, vr, nvr, order, value),
+                   KEEP_STATE, KEEP_STATE);
+}
+
+fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
+                      fmi2Real communicationStepSize,
+                      fmi2Boolean noSetFMUStatePriorToCurrentPoint)
+{
+    GUARD("fmi2DoStep", ST_STEP_COMPLETE);
+    /* Python do_step returning False gives fmi2Discard (-> stepFailed); with
+       an error logged during the step it becomes fmi2Error (-> error). */
+    if (s->slave != NULL) {
+        s->call_status = fmi2OK;
+        return finish_call(s, direct_step(s, currentCommunicationPoint, communicationStepSize),
+                           ST_STEP_COMPLETE, ST_STEP_FAILED);
+    }
+    return FORWARD(DoStep(s->inner, currentCommunicationPoint, communicationStepSize,
+                          noSetFMUStatePriorToCurrentPoint),
+                   ST_STEP_COMPLETE, ST_STEP_FAILED);
+}
+
+fmi2Status fmi2CancelStep(fmi2Component c)
+{
+    /* Only allowed in stepInProgress, which a synchronous slave never has. */
+    GUARD("fmi2CancelStep", ST_STEP_IN_PROGRESS);
+    return FORWARD(CancelStep(s->inner), KEEP_STATE, KEEP_STATE);
+}
+
+/* A status the FMU cannot give: fmi2Discard (FMI 2.0 section 4.2.3: a status
+   that is not available gives fmi2Discard), with a message and without a
+   change of state.  pythonfmu 0.7.0 answers only fmi2LastSuccessfulTime; for
+   anything else it logs "not supported" and returns fmi2Error (and the shim
+   would move the instance to the error state). */
+static fmi2Status status_unavailable(const Shim *s, const char *fn, fmi2StatusKind kind)
+{
+    static const char *const names[] = {"fmi2DoStepStatus", "fmi2PendingStatus",
+                                        "fmi2LastSuccessfulTime", "fmi2Terminated"};
+    if ((unsigned)kind < sizeof names / sizeof names[0])
+        shim_log(s, fmi2Discard, "%s: status %s is not available from this FMU", fn,
+                 names[kind]);
+    else
+        shim_log(s, fmi2Discard, "%s: %d is not an fmi2StatusKind", fn, (int)kind);
+    return fmi2Discard;
+}
+
+/* fmi2Get{,Integer,Boolean,String}Status: identical apart from types, and
+   never available (the slave is synchronous: no fmi2Pending, no asynchronous
+   step to ask about, and no way to say it wants to terminate). */
+#define DEFINE_STATUS_INQUIRY(Name, ValueType)                                     \
+    fmi2Status fmi2##Name(fmi2Component c, const fmi2StatusKind kind, ValueType *value) \
+    {                                                                              \
+        GUARD("fmi2" #Name, MASK_GET_STATUS);                                      \
+        REQUIRE("fmi2" #Name, value);                                              \
+        return status_unavailable(s, "fmi2" #Name, kind);                          \
+    }
+
+DEFINE_STATUS_INQUIRY(GetStatus,        fmi2Status)
+DEFINE_STATUS_INQUIRY(GetIntegerStatus, fmi2Integer)
+DEFINE_STATUS_INQUIRY(GetBooleanStatus, fmi2Boolean)
+DEFINE_STATUS_INQUIRY(GetStringStatus,  fmi2String)
+
+/* pythonfmu's layer keeps fmi2LastSuccessfulTime at its doStep; after direct
+   steps the shim knows it instead.  The other kinds are not available. */
+fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Real *value)
+{
+    GUARD("fmi2GetRealStatus", MASK_GET_STATUS);
+    REQUIRE("fmi2GetRealStatus", value);
+    if (kind != fmi2LastSuccessfulTime)
+        return status_unavailable(s, "fmi2GetRealStatus", kind);
+    if (s->stepped_directly && kind == fmi2LastSuccessfulTime) {
+        *value = s->last_successful_time;
+        return fmi2OK;
+    }
+    return FORWARD(GetRealStatus(s->inner, kind, value), KEEP_STATE, KEEP_STATE);
+}
+
+/* ------------------------------------------------------------------------ */
+/* FMI 2.0 functions: Model Exchange only (not supported)                    */
+/* ------------------------------------------------------------------------ */
+
+/* Exported because the standard's header declares the whole API; a
+   Co-Simulation-only FMU answers them with fmi2Error. */
+static fmi2Status model_exchange_only(fmi2Component c, const char *fn)
+{
+    const Shim *s = (const Shim *)c;
+    if (s == NULL)
+        return fmi2Error;
+    if (s->state == ST_FATAL)
+        return fmi2Fatal;
+    shim_log(s, fmi2Error, "%s: Model Exchange function; this FMU supports Co-Simulation "
+             "only", fn);
+    return fmi2Error;
+}
+
+#define UNUSED(x) (void)(x)
+
+fmi2Status fmi2EnterEventMode(fmi2Component c)
+{
+    return model_exchange_only(c, "fmi2EnterEventMode");
+}
+
+fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *eventInfo)
+{
+    UNUSED(eventInfo);
+    return model_exchange_only(c, "fmi2NewDiscreteStates");
+}
+
+fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c)
+{
+    return model_exchange_only(c, "fmi2EnterContinuousTimeMode");
+}
+
+fmi2Status fmi2CompletedIntegratorStep(fmi2Component c,
+                                       fmi2Boolean noSetFMUStatePriorToCurrentPoint,
+                                       fmi2Boolean *enterEventMode,
+                                       fmi2Boolean *terminateSimulation)
+{
+    UNUSED(noSetFMUStatePriorToCurrentPoint);
+    UNUSED(enterEventMode);
+    UNUSED(terminateSimulation);
+    return model_exchange_only(c, "fmi2CompletedIntegratorStep");
+}
+
+fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time)
+{
+    UNUSED(time);
+    return model_exchange_only(c, "fmi2SetTime");
+}
+
+fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t nx)
+{
+    UNUSED(x);
+    UNUSED(nx);
+    return model_exchange_only(c, "fmi2SetContinuousStates");
+}
+
+/* The four "get a vector of reals" ME functions share one signature. */
+#define DEFINE_MODEL_EXCHANGE_VECTOR(Name)                         \
+    fmi2Status fmi2##Name(fmi2Component c, fmi2Real x[], size_t n) \
+    {                                                              \
+        UNUSED(x);                                                 \
+        UNUSED(n);                                                 \
+        return model_exchange_only(c, "fmi2" #Name);               \
+    }
+
+DEFINE_MODEL_EXCHANGE_VECTOR(GetDerivatives)
+DEFINE_MODEL_EXCHANGE_VECTOR(GetEventIndicators)
+DEFINE_MODEL_EXCHANGE_VECTOR(GetContinuousStates)
+DEFINE_MODEL_EXCHANGE_VECTOR(GetNominalsOfContinuousStates)

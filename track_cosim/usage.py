@@ -1,0 +1,67 @@
+"""Usage errors of the command line: one line on stderr and exit code 2, never a traceback.
+
+:class:`Parser` is argparse with a one-line error; :func:`output_folder_problem`
+and :func:`system_problem` say why an ``--out`` folder or an ``--ssp`` file
+cannot be used, before anything runs.  :func:`progress_bar` is the progress
+bar of ``run`` and ``sweep`` (tqdm), on a terminal only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import zipfile
+from pathlib import Path
+
+USAGE = 2
+FAILED = 1
+INTERRUPTED = 130
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with one line on stderr for a usage error (exit 2), naming the command's --help."""
+
+    def error(self, message: str):
+        self.exit(USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def output_folder_problem(out: Path, option: str = "--out") -> str | None:
+    """Why ``out`` cannot be the output folder (after trying to create it), or None; ``option`` names it."""
+    if out.exists() and not out.is_dir():
+        return f"{option} {out}: a file of that name exists; give a folder"
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as problem:
+        return f"{option} {out}: cannot create the folder ({problem.strerror or problem})"
+    return None
+
+
+def system_problem(ssp: Path) -> str | None:
+    """Why ``ssp`` is no readable SSP system file, or None."""
+    from cosim.ssp import read_system
+
+    if not zipfile.is_zipfile(ssp):
+        return f"{ssp} is not an SSP system file (not a zip archive)"
+    try:
+        read_system(ssp)
+    except Exception as problem:  # noqa: BLE001 -- any reason the file is no system is a usage error
+        return f"{ssp} is not an SSP system file ({type(problem).__name__}: {problem})"
+    return None
+
+
+def progress_bar(total: int, label: str, unit: str, enabled: bool | None = None, stream=None, delay: float = 1.0,
+                 initial: int = 0):
+    """A tqdm progress bar on ``stream`` (default stderr), shown only if ``enabled``.
+
+    ``enabled`` None: only when the stream is a terminal, so a log file or a
+    pipe gets no ``\r`` updates; ``--quiet`` passes False.  The bar appears
+    after ``delay`` seconds (a short run shows none); its time left is tqdm's
+    estimate from the mean rate so far.
+    """
+    from tqdm import tqdm
+
+    stream = sys.stderr if stream is None else stream
+    if enabled is None:
+        enabled = bool(getattr(stream, "isatty", lambda: False)())
+    return tqdm(total=total, initial=initial, desc=label, unit=unit, file=stream, disable=not enabled,
+                delay=delay, leave=True, dynamic_ncols=True)

@@ -1,0 +1,84 @@
+"""The tracked vehicle as a system of FMUs: instances and connections, defined once.
+
+This is the only place where the wiring is written down.  :mod:`cosim.ssp`
+writes each system of :data:`SYSTEMS` into ``dist/<name>.ssp`` (SSP 1.0), and
+every master -- the project's own (:mod:`cosim.master`), fmpy's,
+libcosim -- reads it from there.  ``TrackedVehicle`` takes the engine torque as
+an input; ``TrackedVehicleWithDriver`` adds a Driver FMU that holds the
+forward speed with it (docs/model.md section 8).  The signals follow docs/model.md section 1 and docs/coupling.md: the
+chassis gives each track its velocities and normal load, each track returns its
+ground forces with their step derivatives, and the transmission and the
+tracks exchange sprocket torque and speed.
+"""
+
+from __future__ import annotations
+
+from cosim.system import Connection, System
+
+SYSTEM_NAME = "TrackedVehicle"
+"""The system every scenario runs unless it names another."""
+
+INSTANCES = {
+    "chassis": "Chassis",
+    "track_left": "TrackModule",
+    "track_right": "TrackModule",
+    "transmission": "CletracTransmission",
+}
+"""Instance name -> model identifier of its FMU, for the vehicle without a driver."""
+
+SIDES = {"left": "track_left", "right": "track_right"}
+
+MOTION = ("chassis.X", "chassis.Y", "chassis.psi", "chassis.r", "chassis.u", "chassis.v")
+"""The chassis's path and body velocities: what a run of another master records by default."""
+
+_CHASSIS_TO_TRACK = ("v_x", "v_y", "omega_z", "G", "M_pitch")
+_TRACK_TO_CHASSIS = ("F_L", "F_T", "M_z") + tuple(
+    f"d{force}_d{velocity}" for force in ("F_L", "F_T", "M_z") for velocity in ("v_x", "v_y", "omega_z")
+)
+_TRACK_TO_TRANSMISSION = ("omega_drive", "domega_drive_dtau_drive")
+
+
+def connections() -> list[Connection]:
+    """Every connection of the vehicle, left side then right side."""
+    wires = []
+    for side, track in SIDES.items():
+        wires += [Connection("chassis", f"{name}_{side}", track, name) for name in _CHASSIS_TO_TRACK]
+        wires += [Connection(track, name, "chassis", f"{name}_{side}") for name in _TRACK_TO_CHASSIS]
+        wires += [Connection(track, name, "transmission", f"{name}_{side}") for name in _TRACK_TO_TRANSMISSION]
+        wires.append(Connection("transmission", f"tau_drive_{side}", track, "tau_drive"))
+    return wires
+
+
+def driver_connections() -> list[Connection]:
+    """The speed controller: forward speed in, engine torque out."""
+    return [Connection("chassis", "u", "driver", "speed"), Connection("driver", "M_engine", "transmission", "M_engine")]
+
+
+SYSTEMS = {
+    SYSTEM_NAME: System(INSTANCES, connections()),
+    "TrackedVehicleWithDriver": System({**INSTANCES, "driver": "Driver"}, connections() + driver_connections()),
+}
+"""Every system that build.py writes as an SSP file, by name."""
+
+
+def running_start(speed: float, step: float, parameter, instances) -> dict[str, float]:
+    """Start values for straight running at ``speed`` with communication step ``step``.
+
+    Every instance starts in the same motion: the chassis at forward speed
+    ``speed``, both belts at that speed (no slip), the transmission's carrier
+    at the matching speed through the final drive (sprocket speed
+    ``speed / r`` with ``r = D_drive / 2``, shaft speed ``U_t`` times that), and
+    the tracks' step derivatives evaluated for ``step`` from the first step on.
+    A driver, where the system has one, holds ``speed``.
+    ``parameter("instance.name")`` gives the value of a parameter (a scenario
+    override or the FMU's start value); ``instances`` are the system's.
+    """
+    sprocket_radius = 0.5 * parameter("track_left.D_drive")
+    values = {"chassis.u_start": speed,
+              "transmission.omega_carrier_start": speed / sprocket_radius * parameter("transmission.U_t")}
+    for track in SIDES.values():
+        values[f"{track}.v_belt_start"] = speed
+        values[f"{track}.jacobian_step"] = step
+    if "driver" in instances:
+        values["driver.v_ref"] = speed
+    return values

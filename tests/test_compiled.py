@@ -17,13 +17,13 @@ import importlib
 import importlib.machinery
 import json
 import os
-import shutil
 import subprocess
 import sys
 import zipfile
 from pathlib import Path
 
 import pytest
+from sources import copy_sources
 
 import build
 from fmu_build.packaging import plan_bundle
@@ -109,11 +109,7 @@ def _trace(root: Path, ssp: Path) -> dict:
 @needs_compiled
 def test_compiled_and_interpreted_physics_give_identical_results(built_fmus, tmp_path):
     interpreted = tmp_path / "interpreted"
-    for package in ("fmu_kit", "fmu_build", "track_fmu", "vehicle_fmus", "cosim", "track_cosim", "cosim_bench"):
-        shutil.copytree(ROOT / package, interpreted / package,
-                        ignore=shutil.ignore_patterns("__pycache__", "*.so"))
-    for script in ("build.py", "setup.py"):
-        shutil.copy2(ROOT / script, interpreted / script)
+    copy_sources(interpreted, extra=("cosim_bench",))
     ssp = built_fmus["TrackedVehicle"]
 
     fast, slow = _trace(ROOT, ssp), _trace(interpreted, ssp)

@@ -35,11 +35,11 @@ import tomllib
 from pathlib import Path
 
 import pytest
+from sources import copy_sources
 
 pytestmark = pytest.mark.slow  # long runs, subprocesses or third-party tools: not in the quick run
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("track_fmu", "vehicle_fmus", "fmu_kit")
 FMUS = ("TrackModule", "Chassis", "Driver", "CletracTransmission")
 SYSTEMS = ("TrackedVehicle", "TrackedVehicleWithDriver")
 BUILT = [f"{name}.fmu" for name in FMUS] + [f"{name}.ssp" for name in SYSTEMS]
@@ -54,11 +54,7 @@ def installed(tmp_path_factory) -> Path:
     base = tmp_path_factory.mktemp("installed")
     source = base / "source"
     source.mkdir()
-    for name in ("pyproject.toml", "setup.py", "README.md"):
-        shutil.copy2(ROOT / name, source / name)
-    for package in PACKAGES:
-        shutil.copytree(ROOT / package, source / package,
-                        ignore=shutil.ignore_patterns("__pycache__", "*.so", "*.pyc"))
+    copy_sources(source)
     venv = base / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=120)
     done = subprocess.run([str(venv / "bin" / "python"), "-m", "pip", "install", "--quiet", str(source)],

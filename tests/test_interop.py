@@ -259,7 +259,7 @@ def test_third_party_master_settles_at_the_scenario_step(master, built_fmus):
     scenario = load("brake-steer")
     start_values, inputs = scenario_setup(scenario, ssp, scenario.step)
     run = {"libcosim": run_libcosim, "ecos": run_ecos}[master]
-    other = run(ssp, start_values, inputs, scenario.stop_time, scenario.step)
+    other = run(ssp, start_values, inputs, scenario.stop_time, scenario.step, MOTION)
     own = run_scenario(scenario, ssp)
     r, r_own = other.column("chassis.r"), own.column("chassis.r")
     last = int(round(0.5 / scenario.step))  # the last 0.5 s

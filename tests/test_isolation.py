@@ -14,13 +14,13 @@ alone, and run the modules it carries.
 from __future__ import annotations
 
 import json
-import shutil
 import subprocess
 import sys
 import textwrap
 from pathlib import Path
 
 import pytest
+from sources import copy_sources
 
 pytestmark = pytest.mark.slow  # long runs, subprocesses or third-party tools: not in the quick run
 
@@ -96,10 +96,7 @@ def test_a_third_party_fmu_with_its_own_fmu_kit_and_the_track_module_run_side_by
 def changed_track_fmu(tmp_path_factory) -> Path:
     """The TrackModule built from a copy of the sources whose default mu_L is half the project's."""
     copy = tmp_path_factory.mktemp("changed")
-    for package in ("fmu_kit", "track_fmu", "vehicle_fmus"):
-        shutil.copytree(ROOT / package, copy / package, ignore=shutil.ignore_patterns("__pycache__", "*.so"))
-    for script in ("build.py", "setup.py"):
-        shutil.copy2(ROOT / script, copy / script)
+    copy_sources(copy)
     track = copy / "track_fmu" / "track.py"
     source = track.read_text()
     default = "    mu_L: float = 0.7\n"

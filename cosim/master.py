@@ -119,7 +119,7 @@ def match_outputs(names: Sequence[str], patterns: Sequence[str]) -> list[str]:
             continue
         matched = {pattern} if pattern in names else set(fnmatch.filter(names, pattern))
         if not matched:
-            from track_cosim.settings import closest
+            from .names import closest
 
             close = closest(pattern, names)
             hint = f"; did you mean {', '.join(close)}?" if close else ""

@@ -31,6 +31,8 @@ import math
 from dataclasses import dataclass, fields, replace
 from typing import Iterable
 
+from cosim.names import closest
+
 from .vehicle import SYSTEM_NAME, SYSTEMS
 
 TRACKS = ("track_left", "track_right")
@@ -173,19 +175,6 @@ def resolve(name: str, known: dict[str, Settable], system: str = SYSTEM_NAME, sc
             f"the tracks have no settable variable {variable!r}" if instance == "tracks" and variable else
             f"unknown name {name!r}")
     return _raise(f"{what}{hint} (track-cosim variables lists every name)")
-
-
-def closest(name: str, candidates: Iterable[str], n: int = 3, variables: bool = True) -> list[str]:
-    """The (up to ``n``) ``candidates`` closest to a mistyped ``name``: by the whole name, else (with
-    ``variables``) by the variable part alone (``chassis.mass`` -> ``chassis.m``), the same instance first."""
-    candidates = list(candidates)
-    close = difflib.get_close_matches(name, candidates, n=n, cutoff=0.6)
-    instance, _, variable = name.partition(".")
-    if not close and variables and variable:
-        matches = difflib.get_close_matches(variable, [k.partition(".")[2] for k in candidates], n=n, cutoff=0.5)
-        same = [k for k in candidates if k.partition(".")[2] in matches and k.startswith(f"{instance}.")]
-        close = (same or [k for k in candidates if k.partition(".")[2] in matches])[:n]
-    return close
 
 
 def _raise(message: str):

@@ -22,10 +22,10 @@ is enough here and in any other master.
 What is recorded is chosen before the run, and only that is kept (the memory
 of a long run at a small step is the record): every output of every instance
 by default, or those ``outputs`` names and glob patterns select
-(:func:`match_outputs`: ``chassis.*``, ``track_*.F_L``), at every
-communication point or every ``output_interval`` (a whole number of steps).
-Each column's unit is the one the FMU's model description declares
-(:attr:`Result.units`; ``time`` is in s).  A failing FMU call stops the run with a
+(:func:`cosim.results.match_outputs`), at every communication point or every
+``output_interval`` (a whole number of steps).  Each column's unit is the one
+the FMU's model description declares (:attr:`cosim.results.Result.units`;
+``time`` is in s).  A failing FMU call stops the run with a
 :class:`CosimulationError` naming the instance, the call, the variables and the
 time, and carrying the rows computed so far; a KeyboardInterrupt raised
 between FMU calls (by a progress callback) stops it with :class:`Interrupted`,
@@ -35,13 +35,12 @@ which carries them too.
 from __future__ import annotations
 
 import ctypes
-import fnmatch
 import math
 import operator
 import shutil
 from collections import defaultdict
 from pathlib import Path
-from typing import Callable, NamedTuple, Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 from fmpy import extract
@@ -49,6 +48,7 @@ from fmpy.fmi1 import FMICallException
 
 from cosim.host import FmuFile, FmuInstance
 
+from .results import Result, match_outputs
 from .ssp import read_system
 from .system import Connection
 
@@ -68,64 +68,6 @@ class Interrupted(KeyboardInterrupt):
         self.result = result
         self.time = float(result.rows[-1, 0]) if len(result.rows) else math.nan
         super().__init__(f"interrupted at t = {self.time:g} s")
-
-
-class Result(NamedTuple):
-    """Recorded outputs: ``columns`` are ``time`` then ``instance.variable``; ``units`` their units."""
-
-    columns: list[str]
-    rows: np.ndarray
-    units: Sequence[str] = ()
-    """The unit of each column as the model descriptions declare it (``s`` for time, empty for none)."""
-
-    def column(self, name: str) -> np.ndarray:
-        return self.rows[:, self.columns.index(name)]
-
-    def unit(self, name: str) -> str:
-        return self.units[self.columns.index(name)] if self.units else ""
-
-    def to_csv(self, path: Path, columns: Sequence[str] | None = None) -> Path:
-        """Write ``columns`` (default: all): the names on the first line, their units on the second."""
-        columns = list(self.columns if columns is None else columns)
-        keep = [self.columns.index(name) for name in columns]
-        path.parent.mkdir(parents=True, exist_ok=True)
-        header = ",".join(columns) + "\n" + ",".join(self.unit(name) for name in columns)
-        np.savetxt(path, self.rows[:, keep].reshape(len(self.rows), len(keep)), delimiter=",", header=header,
-                   comments="", fmt="%.17g")
-        return path
-
-
-def read_csv(path: Path) -> Result:
-    """A CSV that :meth:`Result.to_csv` wrote (names, units, then the rows) as a :class:`Result`."""
-    with open(path) as handle:
-        columns = handle.readline().rstrip("\n").split(",")
-        units = handle.readline().rstrip("\n").split(",")
-    rows = np.loadtxt(path, delimiter=",", skiprows=2, ndmin=2).reshape(-1, len(columns))
-    return Result(columns, rows, units)
-
-
-def match_outputs(names: Sequence[str], patterns: Sequence[str]) -> list[str]:
-    """The ``names`` (in their order) that ``patterns`` select: a name itself or a glob pattern.
-
-    ``chassis.*`` is every output of the chassis, ``track_*.F_L`` the
-    longitudinal force of each track; a pattern equal to a name is that name
-    (``track_left.G_wheel[1]`` is no character class).  ``time`` is always
-    recorded and may be named.  A pattern that selects nothing is refused
-    (ValueError) with the closest names.
-    """
-    chosen: set[str] = set()
-    for pattern in patterns:
-        if pattern == "time":
-            continue
-        matched = {pattern} if pattern in names else set(fnmatch.filter(names, pattern))
-        if not matched:
-            from .names import closest
-
-            close = closest(pattern, names)
-            hint = f"; did you mean {', '.join(close)}?" if close else ""
-            raise ValueError(f"no output {pattern!r} in the system (nor one matching it){hint}")
-        chosen |= matched
-    return [name for name in names if name in chosen]
 
 
 _WARNING = 1

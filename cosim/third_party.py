@@ -22,7 +22,7 @@ So the third-party masters lag the direct-feedthrough signals by one step
 against the project's master (what that does to the tracked vehicle:
 docs/coupling.md).
 
-Both return a :class:`cosim.master.Result` with ``time`` and the requested
+Both return a :class:`cosim.results.Result` with ``time`` and the requested
 ``instance.variable`` columns at every communication point after the
 initialisation, from ``step`` to ``stop_time``.
 """
@@ -35,7 +35,7 @@ from typing import Callable, Iterable
 
 import numpy as np
 
-from .master import Result
+from .results import Result
 from .ssp import instance_variables
 
 NANOSECONDS_PER_SECOND = 1_000_000_000

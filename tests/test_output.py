@@ -17,7 +17,8 @@ import pyarrow.parquet as pq
 import pytest
 from fmpy import read_model_description
 
-from cosim.master import Master, read_csv
+from cosim.master import Master
+from cosim.results import read_csv
 from cosim.ssp import read_system
 
 pytestmark = pytest.mark.slow  # long runs, subprocesses or third-party tools: not in the quick run

@@ -22,7 +22,7 @@ from matplotlib.lines import Line2D  # noqa: E402
 
 from track_cosim.verify_track import verification_figure  # noqa: E402
 from track_cosim import sweep  # noqa: E402
-from cosim.master import Result  # noqa: E402
+from cosim.results import Result  # noqa: E402
 from track_cosim.plots import run_figure  # noqa: E402
 
 RUN_COLUMNS = ["time", "chassis.X", "chassis.Y", "chassis.r", "chassis.speed",

@@ -47,7 +47,8 @@ from pathlib import Path
 
 from . import metrics, report, settings, stationary
 from . import scenario as scenarios
-from cosim.master import CosimulationError, Interrupted, match_outputs
+from cosim.master import CosimulationError, Interrupted
+from cosim.results import match_outputs
 from .usage import Parser, output_folder_problem, progress_bar, system_problem
 from .plots import plot_run
 from . import sweep as sweeps

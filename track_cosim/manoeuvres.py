@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from . import metrics
-from cosim.master import Result
+from cosim.results import Result
 from .plots import equal_path_axes
 from .scenario import Scenario, load, run_scenario, run_scenarios
 from vehicle_fmus.driver import DriverParameters

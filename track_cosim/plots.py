@@ -5,7 +5,7 @@ from __future__ import annotations
 import textwrap
 from pathlib import Path
 
-from cosim.master import Result
+from cosim.results import Result
 
 
 def equal_path_axes(ax, min_span: float = 10.0) -> None:

@@ -33,7 +33,8 @@ from typing import Callable
 
 import numpy as np
 
-from cosim.master import Master, Result
+from cosim.master import Master
+from cosim.results import Result
 from cosim.ssp import instance_variables
 from .stationary import brake_steer_torques
 from .vehicle import SYSTEM_NAME, running_start

@@ -25,7 +25,7 @@ from fmpy.fmi2 import (FMU2Slave, calloc, fmi2CallbackAllocateMemoryTYPE, fmi2Ca
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, free)
 from fmpy.logging import addLoggerProxy
 
-__all__ = ["FmuFile", "FmuInstance", "FMICallException"]
+__all__ = ["FmuFile", "FmuInstance", "FMICallException", "declared_feedthrough"]
 
 # fmpy's logger proxy (addLoggerProxy) keeps ONE logger for the whole process,
 # the last one registered, so a logger per instance would receive the messages
@@ -42,6 +42,18 @@ def _dispatch(environment, instance_name, status, category, message):
 
 _LOGGER = fmi2CallbackLoggerTYPE(_dispatch)
 _next_environment = 0
+
+
+def declared_feedthrough(model_description) -> dict[str, set[str]]:
+    """Every output of an FMU (fmpy's model description), in order -> the inputs it depends on directly.
+
+    From ModelStructure/Outputs ``dependencies``; an output without that
+    attribute depends on every input (FMI 2.0, section 2.2.8).
+    """
+    inputs = {v.name for v in model_description.modelVariables if v.causality == "input"}
+    return {u.variable.name: set(inputs) if u.dependencies is None else
+            {d.name for d in u.dependencies if d.causality == "input"}
+            for u in model_description.outputs}
 
 
 class FmuFile:

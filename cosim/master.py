@@ -1,18 +1,17 @@
-"""The co-simulation master: a fixed-step Gauss-Seidel run of an SSP system with fmpy.
+"""The co-simulation master: a fixed-step Gauss-Seidel run of an SSP system's FMUs with fmpy.
 
-The wiring comes from the SSP package (:mod:`cosim.ssp`); the order of
-the exchanges comes from the FMUs' model descriptions: a connection whose
-source output depends directly on some input (ModelStructure/Outputs
-``dependencies``) is carried out only after the connections that set that
-input.  Connections are sorted into levels this way.  In each level every
-source instance is read with one ``fmi2GetReal`` and every target instance
-set with one ``fmi2SetReal``, on value-reference and value arrays built
-once.  Where no input set later feeds any of an instance's outputs, that read
-takes all its outputs and is also the record of the communication point, so
-recording costs no extra call; the other instances are recorded after the
-exchange.  Input signals are set only when their value changes.  The stepping
-loop calls the FMI functions that fmpy loaded directly and checks their status
-itself (fmpy's wrappers add a Python call per FMI call).
+The wiring comes from the SSP package (:mod:`cosim.ssp`), the declared
+direct feedthrough from the FMUs' model descriptions
+(:func:`cosim.host.declared_feedthrough`); from both,
+:func:`cosim.schedule.make_schedule` gives the order of the exchange
+(:attr:`Master.schedule`).  The master carries it out on the FMU instances:
+each read of the schedule is one ``fmi2GetReal`` (and one ``fmi2GetInteger``
+for Integer outputs), each set one ``fmi2SetReal``, on value-reference and
+value arrays built once; a read that also serves as the record costs no
+extra call.  Input signals are set only when their value changes.  The
+stepping loop calls the FMI functions of each FMU's shared library directly
+(fmpy's ``FMU2Slave.dll``, with the FMI 2.0 prototypes declared here) and
+checks their status itself: fmpy's wrappers add a Python call to each FMI call.
 
 Stability over communication steps from 1e-4 s to 0.1 s does not come from the
 master: the FMUs exchange their stiff signals with their step derivatives and
@@ -26,8 +25,8 @@ by default, or those ``outputs`` names and glob patterns select
 ``output_interval`` (a whole number of steps).  Each column's unit is the one
 the FMU's model description declares (:attr:`cosim.results.Result.units`;
 ``time`` is in s).  A failing FMU call stops the run with a
-:class:`CosimulationError` naming the instance, the call, the variables and the
-time, and carrying the rows computed so far; a KeyboardInterrupt raised
+:class:`CosimulationError` naming the instance, the call, the variables and
+the time, and carrying the rows computed so far; a KeyboardInterrupt raised
 between FMU calls (by a progress callback) stops it with :class:`Interrupted`,
 which carries them too.
 """
@@ -35,6 +34,7 @@ which carries them too.
 from __future__ import annotations
 
 import ctypes
+import itertools
 import math
 import operator
 import shutil
@@ -45,26 +45,29 @@ from typing import Callable, Sequence
 import numpy as np
 from fmpy import extract
 from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import fmi2Boolean, fmi2Component, fmi2Integer, fmi2Real, fmi2Status, fmi2ValueReference
 
-from cosim.host import FmuFile, FmuInstance
-
+from .host import FmuFile, FmuInstance, declared_feedthrough
 from .results import Result, match_outputs
+from .schedule import Read, Schedule, make_schedule
 from .ssp import read_system
-from .system import Connection
 
 
 class CosimulationError(RuntimeError):
-    """An FMU call failed; ``result`` holds every row recorded before the failure."""
+    """An FMU call failed; ``result`` holds every row recorded before the failure (none before the run)."""
 
-    def __init__(self, message: str, result: "Result"):
+    def __init__(self, message: str, result: Result | None = None):
         super().__init__(message)
-        self.result = result
+        self.result = Result([], np.empty((0, 0))) if result is None else result
 
 
 class Interrupted(KeyboardInterrupt):
-    """The run was interrupted (Ctrl-C); ``result`` holds every row recorded before, ``time`` the last one's."""
+    """The run was interrupted (Ctrl-C); ``result`` holds every row recorded before, ``time`` the last one's.
 
-    def __init__(self, result: "Result"):
+    A KeyboardInterrupt, so that whatever does not handle it stops as Ctrl-C stops it.
+    """
+
+    def __init__(self, result: Result):
         self.result = result
         self.time = float(result.rows[-1, 0]) if len(result.rows) else math.nan
         super().__init__(f"interrupted at t = {self.time:g} s")
@@ -73,6 +76,23 @@ class Interrupted(KeyboardInterrupt):
 _WARNING = 1
 """fmi2Warning: a status above it is a failed call."""
 
+_PROTOTYPES = {
+    "fmi2GetReal": (fmi2Component, ctypes.POINTER(fmi2ValueReference), ctypes.c_size_t, ctypes.POINTER(fmi2Real)),
+    "fmi2GetInteger": (fmi2Component, ctypes.POINTER(fmi2ValueReference), ctypes.c_size_t,
+                       ctypes.POINTER(fmi2Integer)),
+    "fmi2SetReal": (fmi2Component, ctypes.POINTER(fmi2ValueReference), ctypes.c_size_t, ctypes.POINTER(fmi2Real)),
+    "fmi2DoStep": (fmi2Component, fmi2Real, fmi2Real, fmi2Boolean),
+}
+"""The argument types of the FMI 2.0 functions the stepping loop calls (fmi2Functions.h)."""
+
+
+def _c_function(instance: FmuInstance, name: str):
+    """The FMI function ``name`` of the instance's shared library as loaded by fmpy, with its C prototype."""
+    function = instance.slave.dll[name]
+    function.argtypes = _PROTOTYPES[name]
+    function.restype = fmi2Status
+    return function
+
 
 def _unit(variable) -> str:
     """The unit a model variable declares (its own or its type's), empty if none."""
@@ -80,78 +100,88 @@ def _unit(variable) -> str:
     return variable.unit or (declared.unit if declared is not None and declared.unit else "") or ""
 
 
-def _function(instance: FmuInstance, name: str):
-    """The FMI function ``name`` of the instance's library, as fmpy loaded it (argument types set)."""
-    return instance.slave._functions[name]
+def _failure(instance: FmuInstance, call: str, variables, time: float, cause: FMICallException
+             ) -> CosimulationError:
+    """The error of a failed FMI call: instance, call, variables, time and the instance's last logged errors."""
+    names = ", ".join(variables) if variables else "-"
+    log = "; ".join(instance.errors()[-3:]) or "no message logged"
+    error = CosimulationError(f"instance {instance.name}: {call} failed at t = {time:.6g} s "
+                              f"(variables: {names}): {log} [{cause}]")
+    error.__cause__ = cause
+    return error
 
 
-class _CallFailed(FMICallException):
-    """A failed FMI call of the stepping loop, with the instance and the variables it concerned."""
-
-    def __init__(self, instance: FmuInstance, call: str, variables, status: int):
-        super().__init__(call, status)
-        self.instance, self.call, self.variables = instance, call, variables
+def _call(instance: FmuInstance, call: str, variables, time: float, action):
+    """``action()``, an fmpy call outside the stepping loop; a failed FMI call in it raises CosimulationError."""
+    try:
+        return action()
+    except FMICallException as failure:
+        raise _failure(instance, call, variables, time, failure) from failure
 
 
 class _Setter:
-    """One fmi2SetReal of a fixed list of inputs of one instance."""
+    """One fmi2SetReal of a fixed list of inputs of one instance; ``wires`` name them in errors."""
 
-    def __init__(self, target: FmuInstance, inputs: list[str], wires: list[str]):
+    def __init__(self, target: FmuInstance, inputs: Sequence[str], wires: list[str]):
         n = len(inputs)
         self.target, self.wires = target, wires
         self.values = (ctypes.c_double * n)()
-        self._set = _function(target, "fmi2SetReal")
+        self._set = _c_function(target, "fmi2SetReal")
         self._arguments = (target.slave.component, (ctypes.c_uint * n)(*target._refs(inputs, "Real")),
                            ctypes.c_size_t(n), self.values)
 
-    def set(self, values) -> None:
-        """fmi2SetReal of ``values`` (a sequence, one per input); raises _CallFailed if it fails."""
+    def set(self, values, time: float) -> None:
+        """fmi2SetReal of ``values`` (a sequence, one per input); raises CosimulationError if it fails."""
         self.values[:] = values
         status = self._set(*self._arguments)
         if status > _WARNING:
-            raise _CallFailed(self.target, "fmi2SetReal", self.wires, status)
+            raise _failure(self.target, "fmi2SetReal", self.wires, time, FMICallException("fmi2SetReal", status))
 
 
 class _Reader:
     """One read (fmi2GetReal, and fmi2GetInteger if any) of a fixed list of outputs of one instance.
 
-    ``values`` holds the last read: the Reals, then the Integers as floats.
+    ``names`` are the Reals, then the Integers; ``values`` holds the last
+    read in that order, the Integers as floats.
     """
 
-    def __init__(self, instance: FmuInstance, real_names: list[str], integer_names: list[str] = ()):
+    def __init__(self, instance: FmuInstance, real_names: Sequence[str], integer_names: Sequence[str] = ()):
         self.instance = instance
         self.real_names, self.integer_names = list(real_names), list(integer_names)
         self.names = self.real_names + self.integer_names
         self.values: list[float] = []
-        self.real_refs = (ctypes.c_uint * len(self.real_names))(*instance._refs(self.real_names, "Real"))
-        self.integer_refs = (ctypes.c_uint * len(self.integer_names))(
-            *instance._refs(self.integer_names, "Integer"))
         self.reals = (ctypes.c_double * len(self.real_names))()
         self.integers = (ctypes.c_int * len(self.integer_names))()
-        self._get_real, self._get_integer = _function(instance, "fmi2GetReal"), _function(instance, "fmi2GetInteger")
+        self._get_real, self._get_integer = _c_function(instance, "fmi2GetReal"), _c_function(instance,
+                                                                                               "fmi2GetInteger")
         component = instance.slave.component
-        self._real_arguments = (component, self.real_refs, len(self.real_names), self.reals)
-        self._integer_arguments = (component, self.integer_refs, len(self.integer_names), self.integers)
+        self._real_arguments = (component, (ctypes.c_uint * len(self.real_names))(
+            *instance._refs(self.real_names, "Real")), len(self.real_names), self.reals)
+        self._integer_arguments = (component, (ctypes.c_uint * len(self.integer_names))(
+            *instance._refs(self.integer_names, "Integer")), len(self.integer_names), self.integers)
 
     @classmethod
-    def every_output(cls, instance: FmuInstance) -> "_Reader":
-        variables = instance.fmu.model_description.modelVariables
-        return cls(instance, [v.name for v in variables if v.causality == "output" and v.type == "Real"],
-                   [v.name for v in variables if v.causality == "output" and v.type == "Integer"])
+    def record(cls, instance: FmuInstance, read: Read) -> "_Reader":
+        """The reader of a record read: its Real and Integer outputs."""
+        variables = instance.fmu.variables
+        return cls(instance, [name for name in read.outputs if variables[name].type == "Real"],
+                   [name for name in read.outputs if variables[name].type == "Integer"])
 
     def columns(self) -> list[str]:
         return [f"{self.instance.name}.{n}" for n in self.names]
 
-    def read(self) -> list[float]:
-        """Read the outputs into :attr:`values` and return them; raises _CallFailed if a call fails."""
+    def read(self, time: float) -> list[float]:
+        """Read the outputs into :attr:`values` and return them; raises CosimulationError if a call fails."""
         if self.real_names:
             status = self._get_real(*self._real_arguments)
             if status > _WARNING:
-                raise _CallFailed(self.instance, "fmi2GetReal", self.real_names, status)
+                raise _failure(self.instance, "fmi2GetReal", self.real_names, time,
+                               FMICallException("fmi2GetReal", status))
         if self.integer_names:
             status = self._get_integer(*self._integer_arguments)
             if status > _WARNING:
-                raise _CallFailed(self.instance, "fmi2GetInteger", self.integer_names, status)
+                raise _failure(self.instance, "fmi2GetInteger", self.integer_names, time,
+                               FMICallException("fmi2GetInteger", status))
             # a ctypes array's slice is a list made in C, several times faster than list() of it
             self.values = self.reals[:] + [float(i) for i in self.integers[:]]
         else:
@@ -160,7 +190,7 @@ class _Reader:
 
 
 class _Level:
-    """The exchange of one level: read each source instance once, then set each target instance once."""
+    """The calls of one level of the schedule: its reads, then its sets."""
 
     def __init__(self, readers: list[_Reader], setters: list[tuple[Callable[[], tuple], _Setter]]):
         self.readers = readers
@@ -187,37 +217,6 @@ def _gather(parts: list[tuple[_Reader, Callable[[list], tuple]]]) -> Callable[[]
     return gather
 
 
-def exchange_levels(connections: list[Connection], feedthrough: dict[str, dict[str, set[str]]]
-                    ) -> list[list[Connection]]:
-    """Sort connections into levels: each only after those that set the inputs its output depends on.
-
-    ``feedthrough[instance][output]`` is the set of inputs that output depends
-    on directly.  Raises ValueError on an algebraic loop.
-    """
-    feeding = defaultdict(list)  # (instance, input) -> connections that set it
-    for c in connections:
-        feeding[(c.target, c.input)].append(c)
-    level: dict[Connection, int] = {}
-
-    def depth(c: Connection, trail: tuple) -> int:
-        if c in level:
-            return level[c]
-        if c in trail:
-            loop = " -> ".join(f"{x.source}.{x.output}" for x in trail + (c,))
-            raise ValueError(f"algebraic loop through direct feedthrough: {loop}")
-        preceding = [p for name in feedthrough[c.source].get(c.output, ())
-                     for p in feeding[(c.source, name)]]
-        level[c] = 1 + max((depth(p, trail + (c,)) for p in preceding), default=-1)
-        return level[c]
-
-    for c in connections:
-        depth(c, ())
-    levels = [[] for _ in range(1 + max(level.values(), default=-1))]
-    for c in connections:
-        levels[level[c]].append(c)
-    return levels
-
-
 class Master:
     """A fixed-step Gauss-Seidel co-simulation of the SSP system at ``ssp_path``.
 
@@ -239,9 +238,11 @@ class Master:
                 self.instances[name] = self._files[source].instantiate(name)
             self.set_start_values(start_values or {})
             self.set_inputs(inputs or {})
-            self._recorders = {name: _Reader.every_output(i) for name, i in self.instances.items()}
-            self._levels, self._recorded_late = self._plan(exchange_levels(self.system.connections,
-                                                                           self._feedthrough()))
+            self.schedule: Schedule = make_schedule(self.system.connections, {
+                name: declared_feedthrough(instance.fmu.model_description)
+                for name, instance in self.instances.items()})
+            """The order of the exchange (:mod:`cosim.schedule`)."""
+            self._levels, self._recorded_late = self._executor(self.schedule)
         except Exception:
             self.close()
             raise
@@ -264,11 +265,7 @@ class Master:
         """Set parameters and inputs by ``"instance.variable"`` (before :meth:`run`)."""
         for key, value in start_values.items():
             instance, variable = self._split(key)
-            try:
-                self._call(instance, "setting start values", [variable], 0.0,
-                           lambda: instance.set(**{variable: value}))
-            except _Failure as failure:
-                raise CosimulationError(str(failure), Result([], np.empty((0, 0)))) from failure.__cause__
+            _call(instance, "setting start values", [variable], 0.0, lambda: instance.set(**{variable: value}))
 
     def set_inputs(self, inputs: dict[str, Callable[[float], float]]) -> None:
         """Replace the input signals (``"instance.variable"`` -> function of time)."""
@@ -287,84 +284,46 @@ class Master:
         FMU; the start values must be set again.
         """
         for instance in self.instances.values():
-            self._call(instance, "fmi2Reset", [], 0.0, instance.slave.reset)
+            _call(instance, "fmi2Reset", [], 0.0, instance.slave.reset)
 
-    def _feedthrough(self) -> dict[str, dict[str, set[str]]]:
-        graph = {}
-        for name, instance in self.instances.items():
-            md = instance.fmu.model_description
-            graph[name] = {u.variable.name: {d.name for d in (u.dependencies or [])} for u in md.outputs}
-        return graph
+    def _executor(self, schedule: Schedule) -> tuple[list[_Level], list[_Reader]]:
+        """The readers and setters of each level of ``schedule``, and the readers of the record after it.
 
-    def _plan(self, levels: list[list[Connection]]) -> tuple[list[_Level], list[_Reader]]:
-        """The reads and sets of each level, and the recorders to read after the exchange.
-
-        An instance's record is its read in the last level it is a source of, if
-        every connected input that feeds one of its outputs is set in an earlier
-        level: no later set changes its outputs then.
+        Every instance has one record reader (:attr:`_recorders`): the read of
+        a level that the schedule marks as the record, else a read after the
+        exchange.
         """
-        feedthrough = self._feedthrough()
-        set_in = {(c.target, c.input): k for k, level in enumerate(levels) for c in level}
-        last_source = {c.source: k for k, level in enumerate(levels) for c in level}
-        merged = {name for name, k in last_source.items()
-                  if all(set_in.get((name, x), -1) < k for x in set().union(*feedthrough[name].values()))}
-        planned = []
-        for k, level in enumerate(levels):
-            by_source = defaultdict(list)
-            for c in level:
-                by_source[c.source].append(c)
-            readers = {}
-            for source, connections in by_source.items():
-                if source in merged and last_source[source] == k:
-                    readers[source] = self._recorders[source]
-                else:
-                    readers[source] = _Reader(self.instances[source],
-                                              list(dict.fromkeys(c.output for c in connections)))
+        records = {read.instance: read for level in schedule.levels for read in level.reads if read.records}
+        records.update({read.instance: read for read in schedule.recorded_after})
+        self._recorders = {name: _Reader.record(instance, records[name]) for name, instance in self.instances.items()}
+        levels = []
+        for level in schedule.levels:
+            readers = {read.instance: self._recorders[read.instance] if read.records
+                       else _Reader(self.instances[read.instance], read.outputs) for read in level.reads}
             setters = []
-            by_target = defaultdict(lambda: defaultdict(list))  # target -> source -> its connections
-            for c in level:
-                by_target[c.target][c.source].append(c)
-            for target, sources in by_target.items():
-                wires = [c for group in sources.values() for c in group]
-                setter = _Setter(self.instances[target], [c.input for c in wires],
-                                 [f"{c.source}.{c.output} -> {target}.{c.input}" for c in wires])
-                parts = [(readers[source], _picker([readers[source].names.index(c.output) for c in group]))
-                         for source, group in sources.items()]
+            for wiring in level.sets:
+                wires = [f"{source}.{output} -> {wiring.target}.{name}"
+                         for (source, output), name in zip(wiring.sources, wiring.inputs)]
+                setter = _Setter(self.instances[wiring.target], wiring.inputs, wires)
+                parts = [(readers[source], _picker([readers[source].names.index(output) for _, output in group]))
+                         for source, group in itertools.groupby(wiring.sources, key=operator.itemgetter(0))]
                 setters.append((_gather(parts), setter))
-            planned.append(_Level(list(readers.values()), setters))
-        return planned, [r for name, r in self._recorders.items() if name not in merged]
+            levels.append(_Level(list(readers.values()), setters))
+        return levels, [self._recorders[read.instance] for read in schedule.recorded_after]
 
     # ---- running ---------------------------------------------------------------
-    @staticmethod
-    def _failure(instance: FmuInstance, call: str, variables, time: float, failure) -> "_Failure":
-        names = ", ".join(variables) if variables else "-"
-        log = "; ".join(instance.errors()[-3:]) or "no message logged"
-        return _Failure(f"instance {instance.name}: {call} failed at t = {time:.6g} s "
-                        f"(variables: {names}): {log} [{failure}]")
-
-    def _call(self, instance: FmuInstance, call: str, variables, time: float, action):
-        """``action()``; a failed FMI call in it becomes a _Failure naming instance, call and time.
-
-        For the calls outside the stepping loop; in it, readers, setters and
-        doStep raise _CallFailed, which :meth:`run` turns into the same _Failure.
-        """
-        try:
-            return action()
-        except FMICallException as failure:
-            raise self._failure(instance, call, variables, time, failure) from failure
-
     def _exchange(self, time: float) -> None:
         """Set the input signals that changed, then carry out every level's reads and sets."""
         for k, (setter, functions) in enumerate(self._inputs):
             values = [f(time) for f in functions]
             if values != self._inputs_set[k]:
-                setter.set(values)
+                setter.set(values, time)
                 self._inputs_set[k] = values
         for level in self._levels:
             for reader in level.readers:
-                reader.read()
+                reader.read(time)
             for gather, setter in level.setters:
-                setter.set(gather())
+                setter.set(gather(), time)
 
     def _select(self, outputs: Sequence[str] | None, keep: Sequence[str] = ()) -> None:
         """Record the outputs ``outputs`` select (:func:`match_outputs`; None: all) and those of ``keep``
@@ -381,10 +340,10 @@ class Master:
         self._late_reads = [r for r in self._recorded_late if id(r) in picked]
         self.columns = ["time"] + [c for r in self._recorders.values() for c in r.columns() if c in chosen]
 
-    def _record(self) -> list[float]:
+    def _record(self, time: float) -> list[float]:
         """The chosen outputs of the communication point just exchanged (reading the instances not read in it)."""
         for recorder in self._late_reads:
-            recorder.read()
+            recorder.read(time)
         row: list[float] = []
         for recorder, pick in self._picks:
             row += recorder.values if pick is None else pick(recorder.values)
@@ -413,28 +372,26 @@ class Master:
         exchange, record = self._exchange, self._record
         try:
             for instance in self.instances.values():
-                self._call(instance, "initialisation", [], time, lambda i=instance: i.initialize(start_time))
-            stepping = [(instance, instance.slave.component, _function(instance, "fmi2DoStep"))
+                _call(instance, "initialisation", [], time, lambda i=instance: i.initialize(start_time))
+            stepping = [(instance, instance.slave.component, _c_function(instance, "fmi2DoStep"))
                         for instance in self.instances.values()]
             for k in range(steps):
                 time = start_time + k * step
                 exchange(time)
                 if k % every == 0:
-                    rows.append([time] + record())
+                    rows.append([time] + record(time))
                 for instance, component, do_step in stepping:
                     status = do_step(component, time, step, 1)
                     if status > _WARNING:
-                        raise _CallFailed(instance, "fmi2DoStep", (), status)
+                        raise _failure(instance, "fmi2DoStep", (), time, FMICallException("fmi2DoStep", status))
                 if progress is not None:
                     progress((k + 1) / steps)
             time = start_time + steps * step
             exchange(time)
-            rows.append([time] + record())
-        except _CallFailed as failed:
-            failure = self._failure(failed.instance, failed.call, failed.variables, time, failed)
-            raise CosimulationError(str(failure), self._result(rows)) from failed
-        except _Failure as failure:
-            raise CosimulationError(str(failure), self._result(rows)) from failure.__cause__
+            rows.append([time] + record(time))
+        except CosimulationError as failure:
+            failure.result = self._result(rows)
+            raise
         except KeyboardInterrupt:  # between FMU calls (a progress callback): keep the rows so far
             raise Interrupted(self._result(rows)) from None
         return self._result(rows)
@@ -458,7 +415,3 @@ class Master:
 
     def __exit__(self, *exc):
         self.close()
-
-
-class _Failure(Exception):
-    """Internal: an FMU call failed; the message names instance, call, variables and time."""

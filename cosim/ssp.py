@@ -1,11 +1,12 @@
-"""The vehicle system as an SSP 1.0 package (``SystemStructure.ssd`` plus the FMUs).
+"""A system as an SSP 1.0 package (``SystemStructure.ssd`` plus the FMUs).
 
-:func:`write_ssp` turns a system of :mod:`track_cosim.vehicle` into ``<name>.ssp``:
+:func:`write_ssp` turns a :class:`cosim.system.System` into ``<name>.ssp``:
 one ``ssd:Component`` per instance (its FMU under ``resources/``), a connector
 with its unit for every input and output of the FMU, every connection, the
 units and a default experiment.  :func:`read_system` reads a package back with
 fmpy's SSP reader, which validates the SSD against the SSP 1.0 schema: the
 master gets its wiring from the file and from nowhere else.
+:func:`instance_descriptions` reads the model descriptions of its FMUs.
 """
 
 from __future__ import annotations
@@ -104,12 +105,17 @@ def read_system(path: Path) -> SystemFile:
     )
 
 
-def instance_variables(path: Path) -> dict:
-    """Instance name -> the model variables (fmpy's) of its FMU, read from the SSP package ``path``."""
+def instance_descriptions(path: Path) -> dict:
+    """Instance name -> the model description (fmpy's) of its FMU, read from the SSP package ``path``."""
     system = read_system(Path(path))
     found = {}
     with zipfile.ZipFile(path) as package:
         for instance, source in system.components.items():
             with package.open(source) as fmu:
-                found[instance] = read_model_description(fmu).modelVariables
+                found[instance] = read_model_description(fmu)
     return found
+
+
+def instance_variables(path: Path) -> dict:
+    """Instance name -> the model variables (fmpy's) of its FMU, read from the SSP package ``path``."""
+    return {instance: md.modelVariables for instance, md in instance_descriptions(path).items()}

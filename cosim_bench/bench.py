@@ -20,7 +20,7 @@ since shared machines are noisy):
   to the slaves save (``fmu_build/shim/fmi2_shim.c``, "Direct calls");
 - the force law alone (:meth:`track_fmu.track.Track.respond`) at n = 5 and 10;
 - the same FMU shells stepped in-process without FMI (the Python objects
-  called directly, with the master's exchange order), the lower bound, and
+  called directly, through the master's schedule), the lower bound, and
   the ratio of the FMU system to it;
 - the brake-steer family (five runs of 10 s, on one set of instances reset
   between runs) at the largest step whose yaw rate at 10 s stays within 1 %
@@ -46,20 +46,20 @@ import statistics
 import sys
 import tempfile
 import time
-from collections import defaultdict
 from dataclasses import replace
 from pathlib import Path
 
 from track_fmu.track import Track, TrackParameters
 
-from track_cosim.building import FMUS, default_dist, package_folder
-from cosim.master import Master, exchange_levels
-from track_cosim.scenario import Scenario, load, run_scenario, run_scenarios
-from cosim.ssp import read_system, write_ssp
+from cosim.host import declared_feedthrough
+from cosim.master import Master
+from cosim.schedule import make_schedule
+from cosim.ssp import instance_descriptions, read_system, write_ssp
 from cosim.system import Connection, System
-from track_cosim.vehicle import MOTION, SYSTEMS
 from cosim.third_party import run_ecos, run_libcosim
-from track_cosim.scenario import scenario_setup
+from track_cosim.building import FMUS, default_dist, package_folder
+from track_cosim.scenario import Scenario, load, run_scenario, run_scenarios, scenario_setup
+from track_cosim.vehicle import MOTION, SYSTEMS
 
 FLOOR_INSTANCES = 4
 
@@ -141,12 +141,12 @@ def _floor_run(ssp: Path, step: float):
 
 
 class InProcess:
-    """The FMU shells of an SSP system as Python objects, stepped without FMI, with the master's plan.
+    """The FMU shells of an SSP system as Python objects, stepped without FMI, through the master's schedule.
 
-    As :class:`cosim.master.Master` does: in each level every source is
-    read once (in its last level as a source, every output: that read is also
-    the record) and every target is set once; an instance that is no source is
-    recorded after the exchange.
+    The schedule is the one :class:`cosim.master.Master` runs on the FMUs
+    (:func:`cosim.schedule.make_schedule` of the SSP file's connections and
+    its FMUs' declared feedthrough): each read is one ``get_real`` of a
+    shell, each set one ``set_values``.
     """
 
     def __init__(self, ssp: Path, start_values: dict, inputs: dict):
@@ -156,33 +156,28 @@ class InProcess:
         for name, source in system.components.items():
             module, _, cls = shells[Path(source).stem].partition(":")
             self.slaves[name] = getattr(__import__(module, fromlist=[cls]), cls)(instance_name=name)
-        feedthrough = {name: {v.name: set(v.depends_on) for v in slave.VARIABLES}
-                       for name, slave in self.slaves.items()}
-        levels = exchange_levels(system.connections, feedthrough)
-        last_source = {c.source: k for k, level in enumerate(levels) for c in level}
+        self.schedule = make_schedule(system.connections, {
+            name: declared_feedthrough(description) for name, description in instance_descriptions(ssp).items()})
         self.levels = []
-        for k, level in enumerate(levels):
-            reads = {}
-            for c in level:
-                reads.setdefault(c.source, []).append(c.output)
-            reads = {source: (self.slaves[source]._output_refs if last_source[source] == k
-                              else [self.slaves[source].vr[o] for o in dict.fromkeys(outputs)])
-                     for source, outputs in reads.items()}
-            sets = defaultdict(list)
-            for c in level:
-                position = reads[c.source].index(self.slaves[c.source].vr[c.output])
-                sets[c.target].append((c.source, position, self.slaves[c.target].vr[c.input]))
-            self.levels.append(([(source, self.slaves[source], refs) for source, refs in reads.items()],
-                                [(self.slaves[target], [vr for _, _, vr in wires],
-                                  [(source, position) for source, position, _ in wires])
-                                 for target, wires in sets.items()]))
-        self.late = [slave for name, slave in self.slaves.items() if name not in last_source]
+        for level in self.schedule.levels:
+            position = {read.instance: {output: k for k, output in enumerate(read.outputs)} for read in level.reads}
+            self.levels.append((
+                [(read.instance, self._slave_refs(read)) for read in level.reads],
+                [(self.slaves[wiring.target], [self.slaves[wiring.target].vr[name] for name in wiring.inputs],
+                  [(source, position[source][output]) for source, output in wiring.sources])
+                 for wiring in level.sets]))
+        self.late = [self._slave_refs(read) for read in self.schedule.recorded_after]
         for key, value in start_values.items():
             instance, _, variable = key.partition(".")
             slave = self.slaves[instance]
             slave.set_values([slave.vr[variable]], [value])
         self.inputs = [(self.slaves[k.partition(".")[0]], self.slaves[k.partition(".")[0]].vr[k.partition(".")[2]], f)
                        for k, f in inputs.items()]
+
+    def _slave_refs(self, read) -> tuple:
+        """(the shell, the value references of the read's outputs)."""
+        slave = self.slaves[read.instance]
+        return slave, [slave.vr[output] for output in read.outputs]
 
     def run(self, steps: int, step: float) -> None:
         for slave in self.slaves.values():
@@ -197,11 +192,11 @@ class InProcess:
                     slave.set_values([vr], [value])
                     last[n] = value
             for reads, sets in self.levels:
-                read = {source: slave.get_real(refs) for source, slave, refs in reads}
+                read = {source: slave.get_real(refs) for source, (slave, refs) in reads}
                 for target, refs, picks in sets:
                     target.set_values(refs, [read[source][position] for source, position in picks])
-            for slave in self.late:
-                slave.get_real(slave._output_refs)  # what the master records
+            for slave, refs in self.late:
+                slave.get_real(refs)  # what the master records
             for slave in self.slaves.values():
                 slave.do_step(t, step)
 

@@ -25,6 +25,13 @@ def test_the_shells_stepped_in_process_give_the_fmu_system_s_results_bit_for_bit
         assert chassis.current(name) == fmu.column(f"chassis.{name}")[-1], name
 
 
+def test_the_shells_in_process_run_the_master_s_schedule(built_fmus):
+    ssp = built_fmus["TrackedVehicle"]
+    start, inputs = scenario_setup(load("brake-steer"), ssp, 0.01)
+    with Master(ssp) as master:
+        assert InProcess(ssp, start, inputs).schedule == master.schedule
+
+
 def test_the_floor_system_runs_four_trivial_fmus_in_a_ring(tmp_path):
     ssp = floor_system(tmp_path)
     with Master(ssp, start_values={"floor0.u1": 1.0}) as master:

@@ -2,7 +2,7 @@
 
 import pytest
 
-from cosim.master import exchange_levels
+from cosim.schedule import exchange_levels
 from track_cosim.scenario import available, load, signal
 from track_cosim.vehicle import INSTANCES, Connection, connections
 

@@ -73,7 +73,7 @@ def _crossings(rows, ratio):
 
 def test_the_map_has_both_branches_at_5_5_m_s_crossing_u_1_5_where_steady_turns_says(tmp_path):
     result = manoeuvres.stationary_map(tmp_path, speeds=(4.0, 5.5, 6.0))
-    table = np.loadtxt(tmp_path / "stationary-map.csv", delimiter=",", skiprows=1)
+    table = np.loadtxt(tmp_path / "stationary-map.csv", delimiter=",", skiprows=2)
     critical = critical_speed(1.5)
     assert sorted(set(table[:, 0])) == pytest.approx(sorted({4.0, 5.5, 6.0, critical}), abs=1e-8)
     # at 5.5 m/s the curve has both branches, and crosses U = 1.5 where steady_turns finds its turns
@@ -84,7 +84,7 @@ def test_the_map_has_both_branches_at_5_5_m_s_crossing_u_1_5_where_steady_turns_
     assert [code for code, _ in crossings] == [{"low-slip": 0, "large-slip": 1}[t.branch] for t in turns]
     assert [r for _, r in crossings] == pytest.approx([t.yaw_rate for t in turns], abs=2e-3)
     assert [t.branch for t in turns] == ["large-slip", "large-slip"]
-    assert [bool(row[6]) for row in np.loadtxt(tmp_path / "stationary-map-turns.csv", delimiter=",", skiprows=1)
+    assert [bool(row[6]) for row in np.loadtxt(tmp_path / "stationary-map-turns.csv", delimiter=",", skiprows=2)
             if row[0] == 5.5] == [stability(t).stable for t in turns] == [True, False]
     # no crossing at 6 m/s; the marker sits on the top of U of the curve at the critical speed, at U = 1.5
     assert _crossings(table[table[:, 0] == 6.0], 1.5) == []

@@ -11,6 +11,11 @@ For an FMU ``dist/<model>.fmu`` :func:`write_cross_check` writes beside it
   ``"time"`` first, every output of the FMU (names quoted as the rules
   require, since some hold brackets: ``"G_wheel[1]"``).
 
+These two tables keep the rules' format, one line of names and no line of
+units, so fmpy's writer (``fmpy.util.write_csv``) writes them, not the
+project's results writer (:func:`cosim.results.write_csv`): the Cross-Check
+tools read the line after the names as data.
+
 An importer checks itself by simulating ``<model>.fmu`` from ``StartTime`` to
 ``StopTime`` with the communication step ``StepSize``, the inputs of
 ``_in.csv`` and the parameters at their start values, and comparing its

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from . import metrics
-from cosim.results import Result
+from cosim.results import Result, write_csv
 from .plots import equal_path_axes
 from .scenario import Scenario, load, run_scenario, run_scenarios
 from vehicle_fmus.driver import DriverParameters
@@ -53,11 +53,10 @@ def _ssp(dist: Path, scenario: Scenario) -> Path:
     return Path(dist) / f"{scenario.system}.ssp"
 
 
-def _write_columns(path: Path, columns: dict[str, np.ndarray]) -> Path:
+def _write_columns(path: Path, columns: dict[str, tuple[str, np.ndarray]]) -> Path:
+    """Write ``columns`` (name -> (unit, values)) with the project's CSV writer (:func:`cosim.results.write_csv`)."""
     names = list(columns)
-    np.savetxt(path, np.column_stack([columns[n] for n in names]), delimiter=",", header=",".join(names),
-               comments="", fmt="%.10g")
-    return path
+    return write_csv(path, names, np.column_stack([columns[n][1] for n in names]), [columns[n][0] for n in names])
 
 
 @dataclass
@@ -102,17 +101,18 @@ def _family_runs(labels, scenarios, dist, **kwargs) -> list[FamilyRun]:
 
 
 def _family_csv(out: Path, name: str, runs: list[FamilyRun], columns: dict[str, str]) -> None:
-    series = {"time": runs[0].result.column("time")}
+    """``name.csv``: the ``columns`` (short name -> recorded column) of every run; ``name-summary.csv``."""
+    series = {"time": ("s", runs[0].result.column("time"))}
     for run in runs:
         for short, column in columns.items():
-            series[f"{short} ({run.label})"] = run.result.column(column)
+            series[f"{short} ({run.label})"] = (run.result.unit(column), run.result.column(column))
     _write_columns(out / f"{name}.csv", series)
     _write_columns(out / f"{name}-summary.csv", {
-        "run": np.arange(len(runs)), "settled": np.array([r.settled for r in runs], dtype=float),
-        "settle time [s]": np.array([r.figures.settling.settle_time for r in runs]),
-        "yaw rate [rad/s]": np.array([r.yaw_rate for r in runs]),
-        "CG path radius [m]": np.array([r.radius for r in runs]),
-        "drum stop time [s]": np.array([r.drum_stop_time for r in runs])})
+        "run": ("", np.arange(len(runs))), "settled": ("", np.array([r.settled for r in runs], dtype=float)),
+        "settle time": ("s", np.array([r.figures.settling.settle_time for r in runs])),
+        "yaw rate": ("rad/s", np.array([r.yaw_rate for r in runs])),
+        "CG path radius": ("m", np.array([r.radius for r in runs])),
+        "drum stop time": ("s", np.array([r.drum_stop_time for r in runs]))})
 
 
 def _family_figure(out: Path, name: str, title: str, runs: list[FamilyRun]) -> Path:
@@ -153,8 +153,8 @@ class Family:
     figure: Path
 
 
-_FAMILY_COLUMNS = {"r [rad/s]": "chassis.r", "u [m/s]": "chassis.u", "v [m/s]": "chassis.v",
-                   "X [m]": "chassis.X", "Y [m]": "chassis.Y", "left drum [rad/s]": "transmission.omega_brake_left"}
+_FAMILY_COLUMNS = {"r": "chassis.r", "u": "chassis.u", "v": "chassis.v", "X": "chassis.X", "Y": "chassis.Y",
+                   "left drum": "transmission.omega_brake_left"}
 
 
 def brake_steer_family(dist: Path, out: Path, k_b=(1.2, 1.5, 2.0, 3.0, 5.0), stop_time: float = 10.0,
@@ -350,8 +350,9 @@ def step_study(dist: Path, out: Path, steps=(1e-4, 2e-4, 5e-4, 1e-3, 2e-3, 5e-3,
         cpu_times.append(time.process_time() - started)
         yaw_rates.append(float(result.column("chassis.r")[-1]))
     steps, yaw_rates, cpu_times = np.array(steps), np.array(yaw_rates), np.array(cpu_times)
-    csv = _write_columns(out / "step-study.csv", {"step [s]": steps, f"yaw rate at {at_time:g} s [rad/s]": yaw_rates,
-                                                  "CPU time [s]": cpu_times})
+    csv = _write_columns(out / "step-study.csv", {"step": ("s", steps),
+                                                  f"yaw rate at {at_time:g} s": ("rad/s", yaw_rates),
+                                                  "CPU time": ("s", cpu_times)})
     plt = _plt()
     figure, (ax_yaw, ax_cpu) = plt.subplots(1, 2, figsize=(12, 4.5))
     ax_yaw.semilogx(steps, yaw_rates, "o-")
@@ -409,9 +410,9 @@ def stationary_comparison(dist: Path, out: Path, speeds=(1.0, 2.0, 3.0, 4.0, 5.0
     table = np.array(rows)
     critical = critical_speed(RATIO)
     csv = _write_columns(out / "stationary.csv", {
-        "speed [m/s]": table[:, 0], "yaw rate, co-simulation [rad/s]": table[:, 1],
-        "yaw rate, stationary solver [rad/s]": table[:, 2], "radius, co-simulation [m]": table[:, 3],
-        "radius, stationary solver [m]": table[:, 4]})
+        "speed": ("m/s", table[:, 0]), "yaw rate (co-simulation)": ("rad/s", table[:, 1]),
+        "yaw rate (stationary solver)": ("rad/s", table[:, 2]), "radius (co-simulation)": ("m", table[:, 3]),
+        "radius (stationary solver)": ("m", table[:, 4])})
     plt = _plt()
     from matplotlib.lines import Line2D
 
@@ -519,27 +520,28 @@ def stationary_map(out: Path, speeds=(2.0, 3.0, 4.0, 5.0, 5.5, 6.0), ratio: floa
     at_critical = next(c for c in curves if c.speed == critical)
     top = int(np.argmax(np.where(np.isfinite(at_critical.ratios), at_critical.ratios, -np.inf)))
     critical_point = (float(at_critical.yaw_rates[top]), float(at_critical.ratios[top]))
-    rows = {k: [] for k in ("speed [m/s]", "branch (0 low-slip, 1 large-slip)", "r [rad/s]", "v [m/s]",
-                            "side-slip angle [deg]", "inner belt speed [m/s]", "outer belt speed [m/s]",
-                            "U (outer/inner; inf: inner belt stands)")}
+    units = {"speed": "m/s", "branch (0 low-slip; 1 large-slip)": "", "r": "rad/s", "v": "m/s",
+             "side-slip angle": "deg", "inner belt speed": "m/s", "outer belt speed": "m/s",
+             "U (outer/inner; inf: inner belt stands)": ""}
+    rows = {k: [] for k in units}
     for c in curves:
         for i in range(len(c.yaw_rates)):
             for key, value in zip(rows, (c.speed, _BRANCH_CODE[c.branches[i]], c.yaw_rates[i], c.lateral_speeds[i],
                                          math.degrees(math.atan2(c.lateral_speeds[i], c.speed)),
                                          c.belt_speeds[i, 0], c.belt_speeds[i, 1], c.ratios[i])):
                 rows[key].append(value)
-    csv = _write_columns(out / "stationary-map.csv", {k: np.array(v) for k, v in rows.items()})
+    csv = _write_columns(out / "stationary-map.csv", {k: (units[k], np.array(v)) for k, v in rows.items()})
     turns = [(c.speed, t) for c in curves for t in c.turns]
     turns_csv = _write_columns(out / "stationary-map-turns.csv", {
-        "speed [m/s]": np.array([v for v, _ in turns]),
-        "index": np.array([t.turn.index for _, t in turns]),
-        "branch (0 low-slip, 1 large-slip)": np.array([_BRANCH_CODE[t.turn.branch] for _, t in turns]),
-        "r [rad/s]": np.array([t.turn.yaw_rate for _, t in turns]),
-        "v [m/s]": np.array([t.turn.lateral_speed for _, t in turns]),
-        "CG path radius [m]": np.array([t.turn.radius for _, t in turns]),
-        "stable": np.array([float(t.stable) for _, t in turns]),
-        "eigenvalue 1, real part [1/s]": np.array([t.stability.eigenvalues[0].real for _, t in turns]),
-        "eigenvalue 2, real part [1/s]": np.array([t.stability.eigenvalues[1].real for _, t in turns])})
+        "speed": ("m/s", np.array([v for v, _ in turns])),
+        "index": ("", np.array([t.turn.index for _, t in turns])),
+        "branch (0 low-slip; 1 large-slip)": ("", np.array([_BRANCH_CODE[t.turn.branch] for _, t in turns])),
+        "r": ("rad/s", np.array([t.turn.yaw_rate for _, t in turns])),
+        "v": ("m/s", np.array([t.turn.lateral_speed for _, t in turns])),
+        "CG path radius": ("m", np.array([t.turn.radius for _, t in turns])),
+        "stable": ("", np.array([float(t.stable) for _, t in turns])),
+        "eigenvalue 1 (real part)": ("1/s", np.array([t.stability.eigenvalues[0].real for _, t in turns])),
+        "eigenvalue 2 (real part)": ("1/s", np.array([t.stability.eigenvalues[1].real for _, t in turns]))})
     result = StationaryMap(ratio, curves, critical, low_end, critical_point, csv, turns_csv,
                            out / "stationary-map.png")
     _map_figure(result)
@@ -615,9 +617,9 @@ def slope_turns(dist: Path, out: Path, slope: float = math.radians(10.0), speed:
     base = replace(load("speed-hold"), speed=speed)
     on_slope = {"chassis.slope_angle": slope, "chassis.slope_direction": 0.5 * math.pi}
     cases = (
-        ("level, left", {}, "left"),
-        ("slope, left (downhill)", on_slope, "left"),
-        ("slope, right (uphill)", on_slope, "right"),
+        ("level: left", {}, "left"),
+        ("slope: left (downhill)", on_slope, "left"),
+        ("slope: right (uphill)", on_slope, "right"),
     )
     scenarios = []
     for label, parameters, side in cases:

@@ -3,7 +3,8 @@
     python -m track_cosim.verify_track --fmu dist/TrackModule.fmu --out results
 
 Three checks, each run on the built FMU (not on the library) and written as
-CSV beside one figure ``track_verification.png``:
+CSV (:func:`cosim.results.write_csv`: names, units, rows) beside one figure
+``track_verification.png``:
 
 1. ``track_spin.csv``: pure spin about C (velocity-driven, no slip along the
    track, equal wheel loads, alpha = 0): the turning moment against the yaw
@@ -28,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from cosim.host import FmuFile
+from cosim.results import write_csv
 
 LOAD = 58860.0  # N, one track of the reference vehicle
 
@@ -84,10 +86,6 @@ def torque_step(fmu: FmuFile, torque: float = 1200.0, step: float = 1e-3):
     return np.array(rows), diameter
 
 
-def _write_csv(path: Path, header: str, columns) -> None:
-    np.savetxt(path, np.column_stack(columns), delimiter=",", header=header, comments="")
-
-
 def verification_figure(omegas, moments, plateau, forces, expected, history, diameter):
     """The figure of the three checks (a matplotlib Figure, Agg backend): the spin and friction
     panels, and the torque step with the belt speed in its own panel below it."""
@@ -140,12 +138,11 @@ def run(fmu_path: Path, out_dir: Path) -> list[str]:
         angles, forces, expected = sliding_sweep(fmu)
         history, diameter = torque_step(fmu)
 
-    _write_csv(out_dir / "track_spin.csv", "omega_z [rad/s],M_z [N.m]", (omegas, moments))
-    _write_csv(out_dir / "track_sliding.csv",
-               "slip angle [rad],F_L [N],F_T [N],F_L closed form [N],F_T closed form [N]",
-               (angles, forces[:, 0], forces[:, 1], expected[:, 0], expected[:, 1]))
-    _write_csv(out_dir / "track_torque_step.csv", "time [s],tau_drive [N.m],v_belt [m/s],F_L [N],"
-               "tau_reaction [N.m]", history.T)
+    write_csv(out_dir / "track_spin.csv", ["omega_z", "M_z"], np.column_stack((omegas, moments)), ["rad/s", "N.m"])
+    write_csv(out_dir / "track_sliding.csv", ["slip angle", "F_L", "F_T", "F_L closed form", "F_T closed form"],
+              np.column_stack((angles, forces, expected)), ["rad", "N", "N", "N", "N"])
+    write_csv(out_dir / "track_torque_step.csv", ["time", "tau_drive", "v_belt", "F_L", "tau_reaction"], history,
+              ["s", "N.m", "m/s", "N", "N.m"])
 
     saturated = np.abs(omegas) >= 0.2
     spin_error = np.max(np.abs(np.abs(moments[saturated]) - plateau)) / plateau

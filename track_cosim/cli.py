@@ -48,7 +48,7 @@ from pathlib import Path
 from . import metrics, report, settings, stationary
 from . import scenario as scenarios
 from cosim.master import CosimulationError, Interrupted, match_outputs
-from .usage import Parser, output_folder_problem, progress_bar, system_problem
+from .usage import Parser, assignment, field_option, output_folder_problem, progress_bar, system_problem
 from .plots import plot_run
 from . import sweep as sweeps
 
@@ -76,14 +76,6 @@ EXIT_CODES = """exit codes:
   141  the reader of the output went away (track-cosim ... | head)"""
 
 
-def _assignment(text: str) -> tuple[str, float]:
-    """``--set NAME=VALUE``: the form and a finite number here; the name when the command knows its system."""
-    try:
-        return settings.parse_assignment(text)
-    except settings.SettingError as problem:
-        raise argparse.ArgumentTypeError(str(problem)) from None
-
-
 def _finite(text: str) -> float:
     try:
         return settings.number(text, "value")
@@ -96,18 +88,6 @@ def _positive(text: str) -> float:
     if not value > 0.0:
         raise argparse.ArgumentTypeError(f"{value:g} is not positive")
     return value
-
-
-def _field(name: str):
-    """An option that is the scenario field ``name`` (``--step`` is ``--set step=...``)."""
-    setting = next(f for f in settings.FIELDS if f.name == name)
-
-    def parse(text: str) -> float:
-        try:
-            return settings.check(setting, text, "value")
-        except settings.SettingError as problem:
-            raise argparse.ArgumentTypeError(str(problem).removeprefix("value: ").removeprefix("value ")) from None
-    return parse
 
 
 class _CtrlC:
@@ -329,9 +309,9 @@ def main(argv=None) -> int:
     commands = parser.add_subparsers(dest="command", required=True)
     run = commands.add_parser("run", help="run a scenario, write CSV and PNG")
     run.add_argument("scenario", help="a scenario name (track-cosim list) or a scenario file")
-    run.add_argument("--step", type=_field("step"), help="communication step [s] (default: the scenario's)")
-    run.add_argument("--stop", type=_field("stop_time"), help="stop time [s] (default: the scenario's)")
-    run.add_argument("--set", type=_assignment, action="append", default=[], metavar="NAME=VALUE",
+    run.add_argument("--step", type=field_option("step"), help="communication step [s] (default: the scenario's)")
+    run.add_argument("--stop", type=field_option("stop_time"), help="stop time [s] (default: the scenario's)")
+    run.add_argument("--set", type=assignment, action="append", default=[], metavar="NAME=VALUE",
                      help=SET_HELP)
     run.add_argument("--out", type=Path, default=Path("results"), help="output folder (default: results/)")
     run.add_argument("--ssp", type=Path, help="system file (default: DIST/<the scenario's system>.ssp)")
@@ -355,7 +335,7 @@ def main(argv=None) -> int:
     given.add_argument("--radius", type=_finite, help="radius of the CG path [m]")
     steady.add_argument("--brake", choices=("left", "right"), default="left",
                         help="the held (inner) brake: left turn or right turn (default: left)")
-    steady.add_argument("--set", type=_assignment, action="append", default=[], metavar="NAME=VALUE",
+    steady.add_argument("--set", type=assignment, action="append", default=[], metavar="NAME=VALUE",
                         help="a vehicle parameter, e.g. --set chassis.m=14000 or tracks.mu_T=0.5 (repeatable; "
                         "chassis, tracks and transmission: those 'track-cosim variables' marks steady)")
     steady.set_defaults(handler=_steady)

@@ -111,7 +111,7 @@ from . import metrics, settings, stationary
 from cosim.master import CosimulationError
 from .metrics import SettleCriterion
 from .scenario import Scenario, load, run_scenario
-from .usage import Parser, progress_bar, system_problem
+from .usage import Parser, assignment, field_option, progress_bar, system_problem
 
 DEFAULT_DIST = None
 """``--dist`` not given: ./dist if built, else the per-user build (:func:`track_cosim.building.default_dist`)."""
@@ -772,24 +772,6 @@ def benchmark(ssp: Path, points: int = 16, workers: Iterable[int] = (1, 2), scen
 
 
 # ---- the command -------------------------------------------------------------------------------
-def _assignment(text: str) -> tuple[str, float]:
-    try:
-        return settings.parse_assignment(text)
-    except ValueError as problem:
-        raise argparse.ArgumentTypeError(str(problem)) from None
-
-
-def _field(name: str):
-    setting = next(f for f in settings.FIELDS if f.name == name)
-
-    def parse(text: str) -> float:
-        try:
-            return settings.check(setting, text, "value")
-        except ValueError as problem:
-            raise argparse.ArgumentTypeError(str(problem).removeprefix("value: ").removeprefix("value ")) from None
-    return parse
-
-
 def _axis(text: str) -> Axis:
     try:
         return parse_axis(text)
@@ -804,11 +786,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
                         help="a swept name: N values from START to STOP, or NAME=V1,V2,... (repeatable: the "
                         "cartesian product); NAME is instance.variable, tracks.variable (both tracks), speed, "
                         "k_b, step or stop")
-    parser.add_argument("--set", type=_assignment, action="append", default=[], metavar="NAME=VALUE",
+    parser.add_argument("--set", type=assignment, action="append", default=[], metavar="NAME=VALUE",
                         help="a value for every point (repeatable), the same names as --grid ('track-cosim "
                         "variables' lists them)")
-    parser.add_argument("--step", type=_field("step"), help="communication step [s] (default: the scenario's)")
-    parser.add_argument("--stop", type=_field("stop_time"), help="stop time [s] (default: the scenario's)")
+    parser.add_argument("--step", type=field_option("step"), help="communication step [s] (default: the scenario's)")
+    parser.add_argument("--stop", type=field_option("stop_time"), help="stop time [s] (default: the scenario's)")
     parser.add_argument("--scheduler", metavar="ADDRESS", help="run on an existing Dask cluster, e.g. "
                         "tcp://host:8786 (default: a local cluster of --workers processes)")
     parser.add_argument("--workers", type=int, help="processes of the local cluster (default: one per core)")

@@ -1,7 +1,10 @@
 """Usage errors of the command line: one line on stderr and exit code 2, never a traceback.
 
-:class:`Parser` is argparse with a one-line error; :func:`output_folder_problem`
-and :func:`system_problem` say why an ``--out`` folder or an ``--ssp`` file
+:class:`Parser` is argparse with a one-line error; :func:`assignment` and
+:func:`field_option` are the argparse types of ``--set NAME=VALUE`` and of the
+options that are a scenario field (``--step``, ``--stop``), both by
+:mod:`track_cosim.settings`; :func:`output_folder_problem` and
+:func:`system_problem` say why an ``--out`` folder or an ``--ssp`` file
 cannot be used, before anything runs.  :func:`progress_bar` is the progress
 bar of ``run`` and ``sweep`` (tqdm), on a terminal only.
 """
@@ -13,6 +16,8 @@ import sys
 import zipfile
 from pathlib import Path
 
+from . import settings
+
 USAGE = 2
 FAILED = 1
 INTERRUPTED = 130
@@ -23,6 +28,26 @@ class Parser(argparse.ArgumentParser):
 
     def error(self, message: str):
         self.exit(USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def assignment(text: str) -> tuple[str, float]:
+    """``--set NAME=VALUE``: the form and a finite number here; the name when the command knows its system."""
+    try:
+        return settings.parse_assignment(text)
+    except settings.SettingError as problem:
+        raise argparse.ArgumentTypeError(str(problem)) from None
+
+
+def field_option(name: str):
+    """The argparse type of an option that is the scenario field ``name`` (``--step`` is ``--set step=...``)."""
+    setting = next(f for f in settings.FIELDS if f.name == name)
+
+    def parse(text: str) -> float:
+        try:
+            return settings.check(setting, text, "value")
+        except settings.SettingError as problem:
+            raise argparse.ArgumentTypeError(str(problem).removeprefix("value: ").removeprefix("value ")) from None
+    return parse
 
 
 def output_folder_problem(out: Path, option: str = "--out") -> str | None:

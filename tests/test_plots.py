@@ -21,9 +21,8 @@ import pytest  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 
 from track_cosim.verify_track import verification_figure  # noqa: E402
-from track_cosim import sweep  # noqa: E402
 from cosim.master import Result  # noqa: E402
-from track_cosim.plots import run_figure  # noqa: E402
+from track_cosim.plots import family_overlays, run_figure  # noqa: E402
 
 RUN_COLUMNS = ["time", "chassis.X", "chassis.Y", "chassis.r", "chassis.speed",
                *(f"track_{side}.{force}" for side in ("left", "right") for force in ("F_L", "F_T", "M_z"))]
@@ -176,7 +175,7 @@ def test_the_sweep_family_path_panels_hold_the_settled_circles(tmp_path, monkeyp
     rows = _write_family(tmp_path, 1.5) + _write_family(tmp_path, 3.0)
     figures = []
     monkeypatch.setattr(plt, "close", lambda figure=None: figures.append(figure))
-    sweep.family_overlays(rows, "speed", "brake_steer.k_b", tmp_path, tmp_path / "families.png")
+    family_overlays(rows, "speed", "brake_steer.k_b", tmp_path, tmp_path / "families.png")
     (figure,) = figures
     try:
         assert (tmp_path / "families.png").is_file()

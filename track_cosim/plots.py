@@ -1,11 +1,23 @@
-"""Figures of a co-simulation record (matplotlib, written to PNG)."""
+"""Figures of a co-simulation record and of a sweep's points (matplotlib, Agg, written to PNG)."""
 
 from __future__ import annotations
 
 import textwrap
 from pathlib import Path
 
+import numpy as np
+
 from cosim.master import Result
+
+
+def _pyplot():
+    """matplotlib's pyplot on the Agg backend (no display needed)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
 
 
 def equal_path_axes(ax, min_span: float = 10.0) -> None:
@@ -22,8 +34,7 @@ def equal_path_axes(ax, min_span: float = 10.0) -> None:
 
 def plot_run(result: Result, path: Path, title: str) -> Path:
     """Trajectory, yaw rate, speed, and the track forces and moments of one run, each on its own axes."""
-    import matplotlib.pyplot as plt
-
+    plt = _pyplot()
     figure = run_figure(result, title)
     path.parent.mkdir(parents=True, exist_ok=True)
     figure.savefig(path, dpi=100)
@@ -33,11 +44,7 @@ def plot_run(result: Result, path: Path, title: str) -> Path:
 
 def run_figure(result: Result, title: str):
     """The figure :func:`plot_run` writes (a matplotlib Figure, Agg backend; close it when done)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _pyplot()
     time = result.column("time")
     figure, axes = plt.subplots(2, 3, figsize=(15, 8))
     (ax_path, ax_yaw, ax_speed), (ax_long, ax_lat, ax_moment) = axes
@@ -60,3 +67,146 @@ def run_figure(result: Result, title: str):
     figure.suptitle(textwrap.fill(title, 140), fontsize=10)
     figure.tight_layout()
     return figure
+
+
+# ---- the pictures of a sweep (track_cosim.sweep.pictures) ------------------------------------
+_LABELS = {"speed": "initial speed u0 [m/s]", "brake_steer.k_b": "brake factor k_b [-]",
+           "step": "communication step [s]", "stop_time": "stop time [s]"}
+
+
+def _label(name: str) -> str:
+    """The axis label of a swept name: ``tracks.mu_T`` -> ``mu_T of both tracks``."""
+    if name in _LABELS:
+        return _LABELS[name]
+    instance, _, variable = name.partition(".")
+    return f"{variable} of {'both tracks' if instance == 'tracks' else instance}"
+
+
+def _short(name: str | None) -> str:
+    """A short name for a title: ``brake_steer.k_b`` -> ``k_b``, ``speed`` -> ``u0``."""
+    return {"speed": "u0", "brake_steer.k_b": "k_b"}.get(name, name or "")
+
+
+def stability_map(rows: list[dict], x: str, y: str | None, path: Path, title: str,
+                  critical: dict[float, float] | None = None) -> Path:
+    """Each point of a sweep at (x, y) coloured by its ``status`` and ``settled``.
+
+    ``critical``: the critical speed [m/s] of the full-brake turn at each value
+    of ``y`` (key 0.0 without a ``y``), drawn over the map when x is the speed.
+    """
+    plt = _pyplot()
+    figure, ax = plt.subplots(figsize=(8, 6.5))
+    ys = (lambda row: row[y]) if y else (lambda row: 0.0)
+    styles = {"settled": dict(marker="o", color="tab:green", label="settled (stationary turn reached)"),
+              "unsettled": dict(marker="x", color="tab:red", label="not settled within the stop time"),
+              "no_stationary_turn": dict(marker="s", color="black", label="no stationary turn (skipped)"),
+              "failed": dict(marker="^", color="tab:grey", label="co-simulation failed")}
+
+    def kind(row):
+        if row["status"] == "ok":
+            return "settled" if row.get("settled") else "unsettled"
+        return row["status"]
+
+    for name, style in styles.items():
+        chosen = [row for row in rows if kind(row) == name]
+        if chosen:
+            ax.scatter([row[x] for row in chosen], [ys(row) for row in chosen], s=60, **style)
+    if critical:
+        levels = sorted(critical)
+        limits = [critical[level] for level in levels]
+        label = "critical speed of the stationary full-brake turn (stationary solver)"
+        if any(row.get("stationary_turn") is False and row["status"] == "ok" for row in rows):
+            label += ";\nbeyond it the points take the torques of the critical speed"
+        if len(levels) == 1:
+            ax.axvline(limits[0], color="tab:blue", lw=2, label=label)
+        else:
+            ax.plot(limits, levels, color="tab:blue", lw=2, label=label)
+    ax.set(xlabel=_label(x), ylabel=_label(y) if y else "", title=title)
+    if y is None:
+        ax.set_yticks([])
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2, fontsize=8)
+    figure.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=100)
+    plt.close(figure)
+    return path
+
+
+def _path_frame(settled, reach: float = 1.0):
+    """The box (x0, y0, x1, y1) a family's path panel is scaled to: the settled paths' box grown
+    by ``reach`` times its span on each side, or None (every path) when nothing settled.  The
+    unsettled paths inside it count for the limits, the others are drawn clipped: runs that
+    escape straight would otherwise shrink the settled circles to dots."""
+    if not settled:
+        return None
+    x0 = min(X.min() for X, _ in settled)
+    x1 = max(X.max() for X, _ in settled)
+    y0 = min(Y.min() for _, Y in settled)
+    y1 = max(Y.max() for _, Y in settled)
+    margin = reach * max(x1 - x0, y1 - y0, 1.0)
+    return (x0 - margin, y0 - margin, x1 + margin, y1 + margin)
+
+
+def _inside(frame, X, Y) -> bool:
+    x0, y0, x1, y1 = frame
+    return bool(X.min() >= x0 and X.max() <= x1 and Y.min() >= y0 and Y.max() <= y1)
+
+
+def family_overlays(rows: list[dict], x: str, y: str | None, out: Path, path: Path,
+                    max_families: int = 4) -> Path:
+    """Trajectory, yaw rate and speed of every point: one column per family (value of ``y``),
+    coloured by ``x``; dashed where the point did not settle."""
+    import pyarrow.parquet as pq
+
+    from matplotlib.lines import Line2D
+
+    plt = _pyplot()
+    levels = sorted({row[y] for row in rows}) if y else [None]
+    if len(levels) > max_families:
+        levels = [levels[i] for i in np.linspace(0, len(levels) - 1, max_families).round().astype(int)]
+    xs = sorted({row[x] for row in rows})
+    colours = plt.get_cmap("viridis")
+    figure, panels = plt.subplots(3, len(levels), figsize=(3.4 * len(levels) + 1.5, 8.5), squeeze=False,
+                                  layout="constrained")
+    for column, level in enumerate(levels):
+        family = sorted((row for row in rows if (y is None or row[y] == level) and row.get("series")),
+                        key=lambda row: row[x])
+        path_ax, yaw_ax, speed_ax = panels[:, column]
+        series = []
+        for row in family:
+            data = pq.read_table(Path(out) / row["series"],
+                                 columns=["time", "chassis.X", "chassis.Y", "chassis.r", "chassis.speed"])
+            series.append((row, *(data.column(k).to_numpy() for k in data.column_names)))
+        framed = _path_frame([(X, Y) for row, _, X, Y, _, _ in series if row.get("settled")])
+        left = 0
+        for row, t, X, Y, r, u in series:
+            style = dict(color=colours(xs.index(row[x]) / max(1, len(xs) - 1)), lw=1.0,
+                         ls="-" if row.get("settled") else "--")
+            inside = framed is None or _inside(framed, X, Y)
+            left += not inside
+            if inside:
+                path_ax.plot(X, Y, **style)
+            else:  # drawn, clipped, but left out of the data limits
+                path_ax.add_artist(Line2D(X, Y, **style))
+            yaw_ax.plot(t, r, **style)
+            speed_ax.plot(t, u, **style)
+        title = f"{_short(y)} = {level:g}" if y else ""
+        if left:
+            title += f"\n({left} run{'s' if left > 1 else ''} leave{'' if left > 1 else 's'} the panel)"
+        path_ax.set(title=title, xlabel="X [m]")
+        path_ax.set_aspect("equal", adjustable="datalim")
+        yaw_ax.set(xlabel="time [s]")
+        speed_ax.set(xlabel="time [s]")
+        if column == 0:
+            path_ax.set_ylabel("CG path Y [m]")
+            yaw_ax.set_ylabel("yaw rate r [rad/s]")
+            speed_ax.set_ylabel("speed [m/s]")
+    mappable = plt.cm.ScalarMappable(cmap=colours, norm=plt.Normalize(min(xs), max(xs)))
+    figure.colorbar(mappable, ax=panels.ravel().tolist(), label=_label(x) + " (dashed: not settled)")
+    figure.suptitle(f"Families of the sweep ({len(rows)} points): one column per {_short(y)}" if y else
+                    f"The sweep's {len(rows)} points", fontsize=11)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=90)
+    plt.close(figure)
+    return path

@@ -1,0 +1,59 @@
+"""The pictures of a sweep, drawn after it from its rows and series (by :mod:`track_cosim.plots`).
+
+``DIR/stability_map.png`` -- the first two grid parameters with more than one
+value (speed on the x axis when it is swept), each point coloured settled or
+not, with the stationary solver's critical speed of the full-brake turn
+(:func:`track_cosim.sweep.point.critical_speed`) drawn over it -- and
+``DIR/families.png``: the trajectories, yaw rates and speeds of each family
+(one panel per value of the second parameter, coloured by the first).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from .. import stationary
+from ..plots import family_overlays, stability_map
+from ..scenario import Scenario
+from .grid import Axis
+from .point import critical_speed, vehicle_overrides
+
+MAP = "stability_map.png"
+FAMILIES = "families.png"
+
+
+def plot_axes(axes: list[Axis]) -> tuple[str | None, str | None]:
+    """(x, y): the first two swept names with more than one value, speed first when swept."""
+    names = [a.name for a in axes if len(a.values) > 1]
+    if "speed" in names:
+        names.remove("speed")
+        names.insert(0, "speed")
+    return (names + [None, None])[0], (names + [None, None])[1]
+
+
+def critical_speeds(rows: list[dict], y: str | None, names: list[str], scenario: Scenario) -> dict[float, float]:
+    """The critical speed of the full-brake turn at each value of ``y`` (0.0 without a ``y``) [m/s]:
+    of the vehicle of the first row at that value (``names`` are the point's values in a row);
+    NaN where the stationary solver finds no turn."""
+    limits = {}
+    for row in rows:
+        level = row[y] if y else 0.0
+        if level in limits:
+            continue
+        try:
+            limits[level] = critical_speed(vehicle_overrides(scenario, {k: row[k] for k in names}))
+        except (stationary.NoStationaryTurn, ValueError):
+            limits[level] = math.nan
+    return limits
+
+
+def draw(rows: list[dict], axes: list[Axis], names: list[str], scenario: Scenario, out: Path) -> list[Path]:
+    """The stability map and the family overlays of ``rows`` (the grid's points stored in ``out``)."""
+    x, y = plot_axes(axes)
+    if x is None or not rows:
+        return []
+    limits = critical_speeds(rows, y, names, scenario) if x == "speed" and scenario.brake_steer else None
+    title = f"Stability map: {scenario.name}, {len(rows)} co-simulations"
+    return [stability_map(rows, x, y, out / MAP, title, limits),
+            family_overlays(rows, x, y, out, out / FAMILIES)]

@@ -28,7 +28,7 @@ def dist(built_fmus) -> Path:
 
 
 def cli(*args: str, cwd: Path = ROOT, timeout: float = 300) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "vehicle_fmus", *map(str, args)], cwd=cwd, capture_output=True,
+    return subprocess.run([sys.executable, "-m", "track_cosim", *map(str, args)], cwd=cwd, capture_output=True,
                           text=True, timeout=timeout)
 
 
@@ -143,7 +143,7 @@ def test_a_broken_scenario_file_is_named(dist, tmp_path):
 
 def test_output_into_a_closed_pipe_is_no_traceback():
     """As ``track-cosim steady --speed 4 | head -3``, with the reader gone before the first line is written."""
-    process = subprocess.Popen([sys.executable, "-m", "vehicle_fmus", "steady", "--speed", "4"], cwd=ROOT,
+    process = subprocess.Popen([sys.executable, "-m", "track_cosim", "steady", "--speed", "4"], cwd=ROOT,
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     process.stdout.close()  # the reader goes away (head has its lines)
     stderr = process.stderr.read()
@@ -183,7 +183,7 @@ def _interrupt_when(process: subprocess.Popen, ready, group: bool = False, limit
 
 
 def test_ctrl_c_stops_a_run_and_keeps_what_it_computed(dist, tmp_path):
-    process = subprocess.Popen([sys.executable, "-m", "vehicle_fmus", "run", "brake-steer", "--dist", str(dist),
+    process = subprocess.Popen([sys.executable, "-m", "track_cosim", "run", "brake-steer", "--dist", str(dist),
                                 "--out", str(tmp_path), "--step", "0.001", "--stop", "500"], cwd=ROOT,
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     started = time.monotonic()
@@ -203,7 +203,7 @@ def test_ctrl_c_stops_a_run_and_keeps_what_it_computed(dist, tmp_path):
 def test_ctrl_c_stops_a_sweep_says_what_is_saved_and_a_rerun_resumes(dist, tmp_path, group):
     from track_cosim.sweep import read_table
 
-    command = [sys.executable, "-m", "vehicle_fmus", "sweep", "brake-steer", "--dist", str(dist), "--workers", "2",
+    command = [sys.executable, "-m", "track_cosim", "sweep", "brake-steer", "--dist", str(dist), "--workers", "2",
                "--grid", "speed=3:5:30", "--set", "step=0.002", "--set", "stop=4", "--out", str(tmp_path)]
     process = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                start_new_session=True)

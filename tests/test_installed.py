@@ -1,7 +1,7 @@
 """The project installed non-editable, as a user installs it, works from any folder without the clone.
 
 How it is installed: the files a wheel is built from (``pyproject.toml``,
-``setup.py``, ``README.md`` and the three packages, without ``__pycache__``
+``setup.py``, ``README.md`` and the packages ``pyproject.toml`` lists, without ``__pycache__``
 or compiled files) are copied into a temporary folder, and a venv made with
 ``python -m venv`` gets them by a plain ``pip install <copy>``: pip builds
 the wheel in its isolated build environment (setuptools, mypy: the physics
@@ -39,12 +39,13 @@ import pytest
 pytestmark = pytest.mark.slow  # long runs, subprocesses or third-party tools: not in the quick run
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("track_fmu", "vehicle_fmus", "fmu_kit")
+PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())
+PACKAGES = tuple(dict.fromkeys(name.split(".")[0] for name in PYPROJECT["tool"]["setuptools"]["packages"]))
 FMUS = ("TrackModule", "Chassis", "Driver", "CletracTransmission")
 SYSTEMS = ("TrackedVehicle", "TrackedVehicleWithDriver")
 BUILT = [f"{name}.fmu" for name in FMUS] + [f"{name}.ssp" for name in SYSTEMS]
 CROSS_CHECK = [f"{name}_{suffix}" for name in FMUS for suffix in ("ref.csv", "ref.opt")]
-VERSION = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
+VERSION = PYPROJECT["project"]["version"]
 BRAKE_STEER_STEP = 0.01  # track_cosim/scenarios/brake-steer.toml
 
 

@@ -207,7 +207,7 @@ def test_ctrl_c_stops_a_sweep_says_what_is_saved_and_a_rerun_resumes(dist, tmp_p
                "--grid", "speed=3:5:30", "--set", "step=0.002", "--set", "stop=4", "--out", str(tmp_path)]
     process = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                start_new_session=True)
-    _, stderr = _interrupt_when(process, lambda: (tmp_path / "sweep.parquet").is_file(), group)
+    _, stderr = _interrupt_when(process, lambda: any((tmp_path / "points").glob("*.parquet")), group)
     assert process.returncode == 130 and "Traceback" not in stderr
     last = [line for line in stderr.replace("\r", "\n").splitlines() if line.strip()][-1]
     saved = len(read_table(tmp_path))

@@ -210,6 +210,6 @@ def test_a_two_point_sweep_writes_its_table(site, built):
     done = subprocess.run([str(site.installed / "python"), "-c",
                            "import sys, pyarrow.parquet as pq; "
                            "print(sorted(pq.read_table(sys.argv[1]).column('speed').to_pylist()))",
-                           str(site.work / "sweep" / "sweep.parquet")],
+                           str(site.work / "sweep" / "points")],
                           capture_output=True, text=True, check=True, env=_environment(site.installed))
     assert done.stdout.strip() == "[3.0, 4.0]"

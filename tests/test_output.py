@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pyarrow.dataset
 import pyarrow.parquet as pq
 import pytest
 from fmpy import read_model_description
@@ -89,7 +90,7 @@ def test_the_parquet_fields_carry_the_units(dist, tmp_path):
     assert series.field("time").metadata == {b"unit": b"s"}
     for name in series.names[1:]:
         assert series.field(name).metadata[b"unit"].decode() == declared[name], name
-    table = pq.read_schema(tmp_path / "sweep.parquet")
+    table = pyarrow.dataset.dataset(tmp_path / "points").schema  # the points' files as one table
     assert table.field("chassis.m").metadata == {b"unit": b"kg"}  # the swept parameter's, from the FMU
     assert table.field("settled_yaw_rate").metadata == {b"unit": FIGURE_UNITS["settled_yaw_rate"].encode()}
 
@@ -138,7 +139,7 @@ def test_quiet_prints_nothing_on_success(dist, tmp_path):
     sweep = cli("sweep", "straight", "--dist", dist, "--grid", "speed=1,2", "--stop", "0.2", "--workers", "1",
                 "--out", tmp_path / "sweep", "--quiet")
     assert sweep.returncode == 0 and (sweep.stdout, sweep.stderr) == ("", "")
-    assert (tmp_path / "sweep" / "sweep.parquet").is_file()
+    assert len(list((tmp_path / "sweep" / "points").glob("*.parquet"))) == 2
 
 
 def test_the_progress_bar_shows_on_a_terminal_only():

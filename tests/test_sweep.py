@@ -6,8 +6,12 @@ import math
 import os
 import signal
 
+import warnings
+
 import dask
+import numpy as np
 import psutil
+import pyarrow.dataset
 import pyarrow.parquet as pq
 import pytest
 from distributed import Client
@@ -16,7 +20,9 @@ from track_cosim import cli
 from track_cosim.scenario import load
 from track_cosim.stationary import steady_turn
 from track_cosim.sweep import (Axis, benchmark, configure, critical_speed,
-                                grid_points, local_cluster, parse_axis, read_table, run_point, run_sweep)
+                                grid_points, local_cluster, parse_axis, point_id, read_table, run_point, run_sweep)
+from track_cosim.sweep.point import RECORD
+from track_cosim.sweep.store import DamagedPoint, PointStore
 
 pytestmark = pytest.mark.slow  # long runs, subprocesses or third-party tools: not in the quick run
 
@@ -81,6 +87,98 @@ def test_above_the_critical_speed_a_point_is_skipped_or_takes_the_limit_torques(
     clamped = run_point(load("brake-steer"), point, str(ssp), policy="clamp")["record"]
     assert clamped["status"] == "ok" and clamped["stationary_turn"] is False
     assert clamped["torque_speed"] == pytest.approx(limit, abs=1e-2) and clamped["torque_speed"] < 6.0
+
+
+# ---- the store ---------------------------------------------------------------------------------
+def _records(count: int, seed: int = 1):
+    """``count`` records of the brake-steer grid shaped as the sweep stores them, with series or None:
+    ok points with every figure (some not settled, no drum stop), failed and skipped ones with few."""
+    rng = np.random.default_rng(seed)
+    scenario = load("brake-steer")
+    points = grid_points([Axis("speed", tuple(float(v) for v in np.linspace(3.0, 6.5, count // 2))),
+                          Axis("brake_steer.k_b", (1.0, 2.5))], {"stop_time": 15.0})
+    records = []
+    for k, point in enumerate(points):
+        record = {"point_id": point_id(scenario, point, "clamp"), "scenario": scenario.name, **point}
+        if k % 7 == 3:
+            record.update(status="failed", error="KilledWorker: the worker died")
+            series = None
+        elif k % 7 == 5:
+            record.update(status="no_stationary_turn", error="no stationary full-brake turn", stationary_turn=False,
+                          wall_time=0.01, cpu_time=0.01, worker="host:1")
+            series = None
+        else:
+            value = {float: lambda: float(rng.uniform(0.1, 10.0)), bool: lambda: True, str: lambda: f"host:{k}"}
+            figures = {name: value[kind]() for name, (kind, _) in RECORD.items() if name not in ("status", "error")}
+            settled = bool(k % 3)
+            figures.update(settled=settled, settle_time=figures["settle_time"] if settled else None,
+                           drum_stop_time=figures["drum_stop_time"] if k % 4 else math.nan)
+            record.update(status="ok", error=None, **figures)
+            time = np.linspace(0.0, 1.0, 11)
+            series = (["time", "chassis.r"], np.column_stack((time, rng.normal(size=11))), ["s", "rad/s"])
+        records.append((record, series))
+    return records
+
+
+def _same(a, b) -> bool:
+    return a == b or (isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b))
+
+
+def test_the_store_reads_back_every_point_it_stored_and_a_reopened_store_holds_them(tmp_path):
+    records = _records(40)
+    store = PointStore(tmp_path, {"speed": "m/s", "brake_steer.k_b": "1", "stop_time": "s"})
+    for record, series in records:
+        store.add(record, series)
+    (tmp_path / "points" / ".0123.parquet.a1b2.tmp").write_bytes(b"PAR1 cut")  # a write a crash cut short
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DamagedPoint)
+        rows = read_table(tmp_path)
+        reopened = PointStore(tmp_path)
+    assert [row["point_id"] for row in rows] == [record["point_id"] for record, _ in records]  # stored order
+    for row, (record, series) in zip(rows, records):
+        assert set(record) <= set(row) and all(_same(row[name], record[name]) for name in record), record
+        assert all(row[name] is None for name in set(row) - set(record))  # a failed point has no figures
+        kept = store.rows[row["point_id"]]  # what the sweep draws from: the same as read back
+        assert set(kept) == set(row) and all(_same(row[name], kept[name]) for name in row)
+        if series is None:
+            assert row["series"] is None
+        else:
+            data = pq.read_table(tmp_path / row["series"])
+            assert np.array_equal(np.column_stack([data.column(n).to_numpy() for n in series[0]]), series[1])
+            assert data.schema.field("chassis.r").metadata == {b"unit": b"rad/s"}
+    assert set(reopened.rows) == {record["point_id"] for record, _ in records}  # resume: the stored keys
+    assert all(record["point_id"] in reopened for record, _ in records)
+    assert point_id(load("brake-steer"), {"speed": 3.0}, "clamp") not in reopened
+    # every point of the sweep has the same columns, so the folder is one table, with its units
+    files = sorted((tmp_path / "points").glob("*.parquet"))
+    assert len(files) == 40 and len({pq.read_schema(path) for path in files}) == 1
+    dataset = pyarrow.dataset.dataset(tmp_path / "points")
+    assert dataset.count_rows() == 40
+    assert dataset.schema.field("speed").metadata == {b"unit": b"m/s"}
+    assert dataset.schema.field("settled_yaw_rate").metadata == {b"unit": b"rad/s"}
+    assert dataset.schema.field("finished_at").metadata == {b"unit": b"s"}
+
+
+def test_a_damaged_point_file_is_found_and_left_out_with_a_warning(tmp_path):
+    records = _records(6)
+    store = PointStore(tmp_path)
+    for record, series in records:
+        store.add(record, series)
+    cut, changed, foreign = (tmp_path / "points" / f"{records[k][0]['point_id']}.parquet" for k in (0, 1, 2))
+    cut.write_bytes(cut.read_bytes()[: cut.stat().st_size // 2])
+    column = pq.read_metadata(changed).row_group(0).column(pq.read_schema(changed).names.index("settled_yaw_rate"))
+    data = bytearray(changed.read_bytes())
+    data[column.data_page_offset + column.total_compressed_size - 1] ^= 0x01  # one bit of the value's page
+    changed.write_bytes(bytes(data))
+    foreign.write_bytes((tmp_path / "points" / f"{records[4][0]['point_id']}.parquet").read_bytes())
+    with pytest.warns(DamagedPoint) as caught:
+        rows = read_table(tmp_path)
+    assert sorted(str(w.message).split(" is not a whole point file")[0] for w in caught) == \
+        sorted(str(path) for path in (cut, changed, foreign))
+    assert "checksum" in next(str(w.message) for w in caught if str(changed) in str(w.message))
+    assert [row["point_id"] for row in rows] == [records[k][0]["point_id"] for k in (3, 4, 5)]
+    with pytest.warns(DamagedPoint):
+        assert records[0][0]["point_id"] not in PointStore(tmp_path)  # not stored: a sweep runs it again
 
 
 # ---- the sweep on Dask -------------------------------------------------------------------------
@@ -173,6 +271,26 @@ def test_an_interrupted_sweep_resumes_with_the_points_left(ssp, cluster, tmp_pat
     resumed = run_sweep("straight", axes, ssp, tmp_path, fixed={"stop_time": 0.3}, client=client, progress=False)
     assert (resumed.skipped, resumed.ran) == (1, 3)
     assert sorted(row["speed"] for row in read_table(tmp_path)) == [1.0, 2.0, 3.0, 4.0]
+
+
+def test_a_sweep_runs_again_the_points_whose_files_are_damaged(ssp, cluster, tmp_path, capsys):
+    cluster_, client = cluster
+    axes, fixed = [parse_axis("speed=1,2,3")], {"stop_time": 0.3}
+    run_sweep("straight", axes, ssp, tmp_path, fixed=fixed, client=client, progress=False, pictures=False)
+    first = {row["speed"]: row for row in read_table(tmp_path)}
+    damaged = tmp_path / "points" / f"{first[2.0]['point_id']}.parquet"
+    damaged.write_bytes(damaged.read_bytes()[:100])  # as a crash of the machine may leave it
+    code = cli.main(["sweep", "straight", "--grid", "speed=1,2,3", "--stop", "0.3", "--scheduler",
+                     cluster_.scheduler_address, "--ssp", str(ssp), "--out", str(tmp_path)])
+    out, err = capsys.readouterr()
+    assert code == 0 and "3 points: 2 already done, 1 run now (0 failed)" in out
+    assert err.startswith(f"warning: {damaged} is not a whole point file (") and len(err.splitlines()) == 1
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DamagedPoint)
+        again = {row["speed"]: row for row in read_table(tmp_path)}
+    assert sorted(again) == [1.0, 2.0, 3.0] and again[2.0]["status"] == "ok"
+    assert again[2.0]["finished_at"] > first[2.0]["finished_at"]  # run again, the others kept
+    assert all(again[speed]["finished_at"] == first[speed]["finished_at"] for speed in (1.0, 3.0))
 
 
 def test_a_point_that_keeps_killing_its_worker_is_recorded_as_failed(ssp, tmp_path):

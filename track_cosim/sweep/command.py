@@ -8,7 +8,8 @@
 Every name and value is checked (:mod:`track_cosim.settings`, as every
 command's ``--set``) before the cluster starts; a usage error is one line on
 stderr and exit 2, an unfinished sweep exit 1, Ctrl-C exit 130 with the
-number of points saved.
+number of points saved; a damaged point file (:class:`track_cosim.sweep.store.DamagedPoint`)
+is one ``warning:`` line on stderr.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import warnings
 from pathlib import Path
 
 from .. import settings
@@ -24,11 +26,16 @@ from ..usage import Parser, assignment, field_option, system_problem
 from .grid import Axis, parse_axis
 from .point import POLICIES
 from .runner import run_sweep
-from .store import TABLE, ResultsTable
+from .store import POINTS, DamagedPoint, read_table
 from .throughput import benchmark
 
 DEFAULT_DIST = None
 """``--dist`` not given: ./dist if built, else the per-user build (:func:`track_cosim.building.default_dist`)."""
+
+
+def _warning_line(message, category, filename, lineno, file=None, line=None) -> None:
+    """A warning as one line on stderr, as the errors are (``warnings.showwarning``)."""
+    print(f"warning: {message}", file=sys.stderr)
 
 
 def _axis(text: str) -> Axis:
@@ -57,7 +64,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
                         help="brake-steer above the critical speed: take the torques of the highest speed "
                         "with a stationary turn (clamp, default) or record the point as no_stationary_turn (skip)")
     parser.add_argument("--out", type=Path, default=Path("results/sweep"),
-                        help="output folder: sweep.parquet, series/, the PNGs (default: results/sweep)")
+                        help="output folder: points/ (one row per point), series/, the PNGs "
+                        "(default: results/sweep)")
     parser.add_argument("--ssp", type=Path, help="system file (default: DIST/<the scenario's system>.ssp)")
     parser.add_argument("--dist", type=Path, default=DEFAULT_DIST, help="built systems (default: ./dist if it holds "
                         "them, else the per-user build of this version, made on first use)")
@@ -121,17 +129,19 @@ def command(args) -> int:
     if args.out.exists() and not args.out.is_dir():
         print(f"error: --out {args.out}: a file of that name exists; give a folder", file=sys.stderr)
         return 2
-    try:
-        report = run_sweep(chosen, args.grid, ssp, args.out, fixed=fixed, scheduler=args.scheduler,
-                           workers=args.workers, policy=args.above_critical, progress=not args.quiet)
-    except KeyboardInterrupt:
-        saved = len(ResultsTable(args.out).rows) if (args.out / TABLE).is_file() else 0
-        print(f"interrupted: {saved} points saved in {args.out / TABLE}; run the same command again to resume "
-              "(the saved points are not run again)", file=sys.stderr)
-        return 130
-    except (ValueError, OSError) as problem:  # a bad grid name, no SSP file, no scheduler at the address
-        print(f"error: {problem}", file=sys.stderr)
-        return 2
+    with warnings.catch_warnings():
+        warnings.simplefilter("default", DamagedPoint)
+        warnings.showwarning = _warning_line
+        try:
+            report = run_sweep(chosen, args.grid, ssp, args.out, fixed=fixed, scheduler=args.scheduler,
+                               workers=args.workers, policy=args.above_critical, progress=not args.quiet)
+        except KeyboardInterrupt:
+            print(f"interrupted: {len(read_table(args.out))} points saved in {args.out / POINTS}; run the same "
+                  "command again to resume (the saved points are not run again)", file=sys.stderr)
+            return 130
+        except (ValueError, OSError) as problem:  # a bad grid name, no SSP file, no scheduler at the address
+            print(f"error: {problem}", file=sys.stderr)
+            return 2
     if not args.quiet:
         print(f"{report.total} points: {report.skipped} already done, {report.ran} run now "
               f"({report.failed} failed) in {report.elapsed:.1f} s; table {report.table}")

@@ -57,11 +57,16 @@ from ..scenario import Scenario, run_scenario
 
 POLICIES = ("clamp", "skip")
 """What a brake-steer point above the critical speed does (see the module docstring)."""
-FIGURE_UNITS = {"settle_time": "s", "yaw_rate_change": "rad/s", "speed_change": "m/s", "settled_yaw_rate": "rad/s",
-                "settled_speed": "m/s", "settled_forward_speed": "m/s", "settled_lateral_speed": "m/s",
-                "cg_path_radius": "m", "max_lateral_acceleration": "m/s2", "drum_stop_time": "s",
-                "engine_torque": "N.m", "brake_torque": "N.m", "torque_speed": "m/s", "wall_time": "s",
-                "cpu_time": "s", "finished_at": "s"}
+RECORD = {"status": (str, None), "error": (str, None), "worker": (str, None), "stationary_turn": (bool, None),
+          "torque_speed": (float, "m/s"), "engine_torque": (float, "N.m"), "brake_torque": (float, "N.m"),
+          "settled": (bool, None), "settle_time": (float, "s"), "yaw_rate_change": (float, "rad/s"),
+          "speed_change": (float, "m/s"), "settled_yaw_rate": (float, "rad/s"), "settled_speed": (float, "m/s"),
+          "settled_forward_speed": (float, "m/s"), "settled_lateral_speed": (float, "m/s"),
+          "cg_path_radius": (float, "m"), "max_lateral_acceleration": (float, "m/s2"),
+          "drum_stop_time": (float, "s"), "wall_time": (float, "s"), "cpu_time": (float, "s")}
+"""The fields of a point's record (:func:`run_point`; see the module docstring): name -> (type, unit), in the
+order of the results table.  A record holds the fields its outcome has (a failed point no figures)."""
+FIGURE_UNITS = {name: unit for name, (_, unit) in RECORD.items() if unit}
 """The units of the summary figures (the swept names' come from the FMUs, settings.catalogue)."""
 
 

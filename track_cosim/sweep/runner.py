@@ -40,7 +40,7 @@ from ..usage import progress_bar
 from .grid import Axis, grid_points, point_id
 from .pictures import draw
 from .point import POLICIES, run_point
-from .store import TABLE, ResultsTable
+from .store import POINTS, PointStore
 
 
 @dataclass
@@ -51,7 +51,7 @@ class SweepReport:
     total: int
     """Points in the grid."""
     skipped: int
-    """Points already in the table (finished by an earlier run)."""
+    """Points already stored (finished by an earlier run)."""
     ran: int
     """Points finished by this run (ok, failed or no stationary turn)."""
     failed: int
@@ -64,7 +64,8 @@ class SweepReport:
 
     @property
     def table(self) -> Path:
-        return self.out / TABLE
+        """The folder of the stored points, one file each (:mod:`track_cosim.sweep.store`)."""
+        return self.out / POINTS
 
     @property
     def throughput(self) -> float:
@@ -121,9 +122,9 @@ def run_sweep(scenario: Scenario | str, axes: list[Axis], ssp: Path, out: Path, 
     points = grid_points(axes, fixed)
     check_names(scenario, points)
     known = settings.catalogue(scenario.system, scenario)
-    table = ResultsTable(out, {name: known[name].unit for name in points[0] if name in known} if points else {})
+    store = PointStore(out, {name: known[name].unit for name in points[0] if name in known} if points else {})
     ids = [point_id(scenario, point, policy) for point in points]
-    todo = [(pid, point) for pid, point in zip(ids, points) if pid not in table]
+    todo = [(pid, point) for pid, point in zip(ids, points) if pid not in store]
     todo = list(dict((pid, point) for pid, point in todo).items())
     report = SweepReport(Path(out), len(points), len(points) - len(todo), 0, 0, 0, 0.0)
     bar = progress_bar(len(points), "sweep", "point", enabled=None if progress else False, initial=report.skipped)
@@ -158,9 +159,8 @@ def run_sweep(scenario: Scenario | str, axes: list[Axis], ssp: Path, out: Path, 
                     continue
                 finally:
                     future.release()
-                record = {"point_id": pid, "scenario": scenario.name, **point, **outcome["record"],
-                          "finished_at": time.time()}
-                table.add(record, outcome["series"])
+                record = {"point_id": pid, "scenario": scenario.name, **point, **outcome["record"]}
+                store.add(record, outcome["series"])
                 report.ran += 1
                 report.failed += record["status"] == "failed"
                 bar.set_postfix(failed=report.failed, refresh=False)
@@ -177,6 +177,6 @@ def run_sweep(scenario: Scenario | str, axes: list[Axis], ssp: Path, out: Path, 
     else:
         bar.close()
     if pictures:
-        rows = [table.rows[pid] for pid in ids if pid in table.rows]
+        rows = [store.rows[pid] for pid in ids if pid in store.rows]
         report.pictures = draw(rows, axes, list(points[0]) if points else [], scenario, Path(out))
     return report

@@ -1,57 +1,83 @@
-"""Where a sweep's results go: one row per point in ``DIR/sweep.parquet``, its series in ``DIR/series/``.
+"""Where a sweep's results go: one file per point, so storing a point costs the same at any count.
 
-The client writes every point as it arrives: ``DIR/sweep.parquet`` holds one
-row per point (rewritten atomically after each arrival: the file on disk
-always holds every point finished so far) and ``DIR/series/<point_id>.parquet``
-its time series (every output as ``track-cosim run`` records them, less the
-coupling's step derivatives).  Every Parquet field has its unit as field
-metadata ``unit``: a series' the FMUs' model descriptions declare, the
-table's the swept names' (the same source, :func:`track_cosim.settings.catalogue`)
-and :data:`track_cosim.sweep.point.FIGURE_UNITS`.
+``DIR/points/<point_id>.parquet`` is one point's row of the results table:
+``point_id``, ``scenario``, the point's values, then the fields of its record
+(:data:`track_cosim.sweep.point.RECORD`: ``status``, ``error``, the summary
+figures, ...), ``finished_at`` (when it was stored, seconds since the epoch)
+and ``series``, the path of ``DIR/series/<point_id>.parquet`` relative to
+``DIR``: its time series (every output as ``track-cosim run`` records them,
+less the coupling's step derivatives), written first.  Every file is written
+to a temporary file in its folder and renamed, so a file under its own name
+is whole; every point of a sweep has the same columns, so the folder reads as
+one table: :func:`read_table`, which checks every file, or
+``pyarrow.dataset.dataset(DIR / "points")``, which does not.
+Every Parquet field has its unit as field metadata ``unit``: a series' the
+FMUs' model descriptions declare, a row's the swept names' (the same source,
+:func:`track_cosim.settings.catalogue`) and
+:data:`track_cosim.sweep.point.FIGURE_UNITS`.
+
+The points stored are the point files present: a sweep run again skips them,
+so an interrupted sweep resumes.  A point file that does not read back as its
+one row (cut short by a crash of the machine or a copy, a byte changed: its
+pages carry CRC checksums, another point's row under its name) is left out
+with a :class:`DamagedPoint` warning, and a sweep that has the point runs it
+again.
 """
 
 from __future__ import annotations
 
 import os
 import tempfile
+import time
+import warnings
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
-from .point import FIGURE_UNITS
+from .point import FIGURE_UNITS, RECORD
 
-TABLE = "sweep.parquet"
+POINTS = "points"
 SERIES = "series"
+KEY = "point_id"
 
 
-class ResultsTable:
-    """``DIR/sweep.parquet``: one row per finished point, rewritten atomically after each addition."""
+class DamagedPoint(UserWarning):
+    """A point file that does not read back as its point: left out, its point runs again."""
+
+
+class PointStore:
+    """The points of ``DIR`` (``DIR/points/``, ``DIR/series/``): those stored, and :meth:`add` for more.
+
+    ``units`` are the units of the point's values (name -> unit); the figures'
+    come from :data:`~track_cosim.sweep.point.FIGURE_UNITS`.
+    """
 
     def __init__(self, out: Path, units: dict[str, str] | None = None):
         self.out = Path(out)
-        self.path = self.out / TABLE
+        self.points_dir = self.out / POINTS
         self.series_dir = self.out / SERIES
-        self.units = {**FIGURE_UNITS, **(units or {})}
+        self.units = {**FIGURE_UNITS, "finished_at": "s", **(units or {})}
         """Column -> unit, written as each Parquet field's ``unit`` metadata."""
-        self.rows: dict[str, dict] = {}
-        if self.path.is_file():
-            import pyarrow.parquet as pq
-
-            self.rows = {row["point_id"]: row for row in pq.read_table(self.path).to_pylist()}
+        self.rows: dict[str, dict] = {row[KEY]: row for row in read_points(self.points_dir)}
+        """The stored rows by point id, in the order they were stored."""
+        self._schemas: dict[tuple[str, ...], object] = {}
 
     def __contains__(self, pid: str) -> bool:
         return pid in self.rows
 
     def add(self, record: dict, series) -> None:
-        """Write the point's series (if any), then the table with its row."""
+        """Store a point: its series (``(columns, rows, units)`` or None), then its row.
+
+        ``record`` holds ``point_id``, ``scenario``, the point's values and the
+        fields of its outcome; ``finished_at`` and ``series`` are set here.
+        """
         import pyarrow as pa
         import pyarrow.parquet as pq
 
-        pid = record["point_id"]
+        pid = record[KEY]
         if series is not None:
             columns, rows, units = series
-            self.series_dir.mkdir(parents=True, exist_ok=True)
             table = pa.table({name: np.ascontiguousarray(rows[:, k]) for k, name in enumerate(columns)},
                              schema=pa.schema([pa.field(name, pa.float64(), metadata={"unit": unit})
                                                for name, unit in zip(columns, units)]))
@@ -60,22 +86,28 @@ class ResultsTable:
                 table, path, compression="zstd", use_dictionary=False, use_byte_stream_split=True))
         else:
             record["series"] = None
-        self.rows[pid] = record
-        self.flush()
+        record["finished_at"] = time.time()
+        schema = self.row_schema(record)
+        row = pa.Table.from_pylist([record], schema=schema)
+        _atomic(self.points_dir / f"{pid}.parquet",
+                lambda path: pq.write_table(row, path, write_page_checksum=True))
+        self.rows[pid] = {name: record.get(name) for name in schema.names}
 
-    def flush(self) -> None:
+    def row_schema(self, record: dict):
+        """The columns of a row: the key, the scenario, the point's values (numbers), the record's
+        fields, when and where stored; the same for every point of one sweep."""
         import pyarrow as pa
-        import pyarrow.parquet as pq
 
-        names = list(dict.fromkeys(name for row in self.rows.values() for name in row))
-        table = pa.Table.from_pylist([{name: row.get(name) for name in names} for row in self.rows.values()])
-        schema = table.schema
-        for k, name in enumerate(schema.names):
-            if self.units.get(name):
-                schema = schema.set(k, schema.field(k).with_metadata({"unit": self.units[name]}))
-        table = table.cast(schema)
-        self.out.mkdir(parents=True, exist_ok=True)
-        _atomic(self.path, lambda path: pq.write_table(table, path))
+        fixed = {KEY: str, "scenario": str}
+        tail = {**{name: kind for name, (kind, _) in RECORD.items()}, "finished_at": float, "series": str}
+        values = tuple(name for name in record if name not in fixed and name not in tail)
+        if values not in self._schemas:
+            types = {str: pa.string(), bool: pa.bool_(), float: pa.float64()}
+            columns = {**fixed, **{name: float for name in values}, **tail}
+            self._schemas[values] = pa.schema([
+                pa.field(name, types[kind], metadata={"unit": self.units[name]} if self.units.get(name) else None)
+                for name, kind in columns.items()])
+        return self._schemas[values]
 
 
 def _atomic(path: Path, write: Callable[[str], None]) -> None:
@@ -92,8 +124,37 @@ def _atomic(path: Path, write: Callable[[str], None]) -> None:
         raise
 
 
-def read_table(out: Path) -> list[dict]:
-    """The rows of ``DIR/sweep.parquet`` as dictionaries."""
+def read_points(folder: Path) -> list[dict]:
+    """The rows of the point files in ``folder``, in the order they were stored.
+
+    A file that does not read back as one row whose ``point_id`` is its name
+    (its pages carry CRC checksums, so a changed byte is found too) is left
+    out with a :class:`DamagedPoint` warning.  The points of different sweeps
+    in one folder may have different columns: every row has them all, None
+    where its file has none.
+    """
+    import pyarrow as pa
     import pyarrow.parquet as pq
 
-    return pq.read_table(Path(out) / TABLE).to_pylist()
+    tables = []
+    for path in sorted(Path(folder).glob("*.parquet")):
+        try:
+            with pq.ParquetFile(path, page_checksum_verification=True) as point:
+                table = point.read()
+            keys = table.column(KEY).to_pylist()
+            if keys != [path.stem]:
+                raise ValueError(f"it holds the points {keys}, not the one point {path.stem}")
+        except (pa.ArrowException, OSError, KeyError, ValueError) as problem:
+            warnings.warn(DamagedPoint(f"{path} is not a whole point file ({problem}): left out of the results; "
+                                       "a sweep that has this point runs it again"), stacklevel=2)
+            continue
+        tables.append(table)
+    if not tables:
+        return []
+    rows = pa.concat_tables(tables, promote_options="default").to_pylist()
+    return sorted(rows, key=lambda row: row["finished_at"])
+
+
+def read_table(out: Path) -> list[dict]:
+    """The rows of the sweep results in ``out`` (``out/points/``) as dictionaries, in the order stored."""
+    return read_points(Path(out) / POINTS)

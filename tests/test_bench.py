@@ -6,9 +6,12 @@ import numpy as np
 import pytest
 
 from cosim_bench.bench import InProcess, floor_system, hollow_system
+from cosim_bench.sweep_store import measure, synthetic_records
 from cosim.master import Master
 from track_cosim.scenario import load, run_scenario
 from track_cosim.scenario import scenario_setup
+from track_cosim.sweep import run_point
+from track_cosim.sweep.store import PointStore
 
 pytestmark = pytest.mark.slow  # long runs, subprocesses or third-party tools: not in the quick run
 
@@ -41,3 +44,17 @@ def test_the_hollow_vehicle_has_the_vehicle_s_interface_and_no_physics(built_fmu
     outputs = [k for k, name in enumerate(hollow.columns) if name != "time"]
     assert np.all(hollow.rows[:, outputs] == 0.0)
     assert np.any(real.rows[:, outputs] != 0.0)
+
+
+def test_the_store_benchmark_stores_rows_shaped_as_a_real_point_s(built_fmus, tmp_path):
+    point = {"stop_time": 0.2, "speed": 4.0, "brake_steer.k_b": 2.0}  # a grid point: the fixed values first
+    real = {"point_id": "0" * 16, "scenario": "brake-steer", **point,
+            **run_point(load("brake-steer"), point, str(built_fmus["TrackedVehicle"]))["record"]}
+    assert real["status"] == "ok"
+    synthetic = synthetic_records(3)
+    assert [list(record) for record in synthetic] == [list(real)] * 3  # the same fields in the same order
+    assert len({record["point_id"] for record in synthetic}) == 3
+    store = PointStore(tmp_path, {})
+    assert store.row_schema(real) == store.row_schema(synthetic[0])  # the same columns, types and units
+    times = measure(30)  # each way timed once per point, and the stored points read back once
+    assert [len(times[key]) for key in ("store", "table", "read")] == [30, 30, 1]

@@ -56,7 +56,6 @@ class PointStore:
     def __init__(self, out: Path, units: dict[str, str] | None = None):
         self.out = Path(out)
         self.points_dir = self.out / POINTS
-        self.series_dir = self.out / SERIES
         self.units = {**FIGURE_UNITS, "finished_at": "s", **(units or {})}
         """Column -> unit, written as each Parquet field's ``unit`` metadata."""
         self.rows: dict[str, dict] = {row[KEY]: row for row in read_points(self.points_dir)}

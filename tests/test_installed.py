@@ -1,7 +1,7 @@
 """The project installed non-editable, as a user installs it, works from any folder without the clone.
 
 How it is installed: the files a wheel is built from (``pyproject.toml``,
-``setup.py``, ``README.md`` and the three packages, without ``__pycache__``
+``setup.py``, ``README.md`` and the packages ``pyproject.toml`` lists, without ``__pycache__``
 or compiled files) are copied into a temporary folder, and a venv made with
 ``python -m venv`` gets them by a plain ``pip install <copy>``: pip builds
 the wheel in its isolated build environment (setuptools, mypy: the physics
@@ -205,6 +205,6 @@ def test_a_two_point_sweep_writes_its_table(site, built):
     done = subprocess.run([str(site.installed / "python"), "-c",
                            "import sys, pyarrow.parquet as pq; "
                            "print(sorted(pq.read_table(sys.argv[1]).column('speed').to_pylist()))",
-                           str(site.work / "sweep" / "sweep.parquet")],
+                           str(site.work / "sweep" / "points")],
                           capture_output=True, text=True, check=True, env=_environment(site.installed))
     assert done.stdout.strip() == "[3.0, 4.0]"

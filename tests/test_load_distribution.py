@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from track_fmu.load_distribution import contact_positions, load_centre, wheel_loads
+from track_fmu.load_distribution import contact_positions, load_centre, load_derivatives, wheel_loads
 
 L, G = 2.67, 58860.0
 
@@ -288,3 +288,25 @@ def test_lift_off_properties(n, centre, tension, total, with_tension):
     assert references
     for reference in references:
         assert loads == pytest.approx(reference, rel=0, abs=tol)
+
+
+@pytest.mark.parametrize("n,x_load,unloading", list(_random_cases(300, seed=2)))
+def test_load_derivatives_are_the_slopes_of_the_loads(n, x_load, unloading):
+    """d G_q/d(G, M_pitch, dG) against differences of wheel_loads, with tension and lift-off.
+
+    The loads are piecewise linear, so within the run in contact a difference
+    is exact up to rounding (none of these cases has a wheel lifting within
+    the step); at dG = 0, which cannot go lower, it is a forward difference.
+    """
+    x = contact_positions(L, n)
+    point = [G, G * x_load, unloading]
+    derivatives = load_derivatives(x, wheel_loads(x, *point))
+    for j, h in enumerate((1e-6 * G, 1e-6 * G * L, 1e-6 * G)):
+        above, below = list(point), list(point)
+        above[j] += h
+        below[j] = max(below[j] - h, 0.0) if j == 2 else below[j] - h
+        up, down = wheel_loads(x, *above), wheel_loads(x, *below)
+        slopes = [(a - b) / (above[j] - below[j]) for a, b in zip(up, down)]
+        assert derivatives[j] == pytest.approx(slopes, rel=1e-6, abs=1e-6)
+    assert math.fsum(derivatives[0]) == pytest.approx(1.0, rel=1e-12)  # the loads sum to G ...
+    assert abs(math.fsum(derivatives[1])) <= 1e-12 and abs(math.fsum(derivatives[2])) <= 1e-12  # ... always

@@ -177,18 +177,12 @@ def _fill(loads: list[float], positions: tuple[float, ...], total_load: float, p
     ``-tolerance`` pass, clipped to 0.
     """
     n = len(positions)
-    pitch = positions[0] - positions[1]
     front = end_unloading if first == 0 else 0.0
     rear = end_unloading if last == n - 1 else 0.0
-    count = last - first + 1
     x_first = positions[first]
     x_last = positions[last]
-    mean = 0.5 * (x_first + x_last)
-    spread = pitch * pitch * count * (count * count - 1) / 12.0  # sum (x_q - mean)^2 over the run
-    carried = total_load + front + rear
-    moment = pitch_moment + front * x_first + rear * x_last
-    mean_load = carried / count
-    slope = (moment - carried * mean) / spread
+    mean, mean_load, slope = _profile(positions, first, last, total_load + front + rear,
+                                      pitch_moment + front * x_first + rear * x_last)
     load_first = mean_load + slope * (x_first - mean) - front
     load_last = mean_load + slope * (x_last - mean) - rear
     if load_first < -tolerance or load_last < -tolerance:
@@ -214,6 +208,56 @@ def _fill(loads: list[float], positions: tuple[float, ...], total_load: float, p
     loads[first] = max(load_first, 0.0)
     loads[last] = max(load_last, 0.0)
     return True
+
+
+def _profile(positions: tuple[float, ...], first: int, last: int, carried: float,
+             moment: float) -> tuple[float, float, float]:
+    """The linear profile over the wheels ``first..last`` that carries ``carried`` with ``moment`` about C.
+
+    Returns ``(mean, mean_load, slope)`` of ``p(x) = mean_load + slope (x - mean)``:
+    the least-squares line of the module docstring, ``mean`` the run's mean
+    position.  Linear in ``(carried, moment)``.
+    """
+    pitch = positions[0] - positions[1]
+    count = last - first + 1
+    mean = 0.5 * (positions[first] + positions[last])
+    spread = pitch * pitch * count * (count * count - 1) / 12.0  # sum (x_q - mean)^2 over the run
+    return mean, carried / count, (moment - carried * mean) / spread
+
+
+def load_derivatives(positions: tuple[float, ...], loads: list[float]
+                     ) -> tuple[list[float], list[float], list[float]]:
+    """Derivatives of :func:`wheel_loads` at the loads it gave: d G_q/dG, d G_q/dM_pitch, d G_q/d(dG).
+
+    The wheels carrying load are one run ``first..last`` (module docstring);
+    on it the loads are the profile of :func:`_profile` less ``dG`` at wheel 1
+    and n, linear in ``(G, M_pitch, dG)``, and the profile's coefficients for
+    unit ``G``, ``M_pitch`` and ``dG`` are the derivatives.  A lone wheel in
+    contact (the load centre beyond it) carries ``G`` whatever ``M_pitch`` and
+    ``dG``; without contact (``G <= 0``) nothing changes.  Where a wheel lifts
+    off or touches down the loads have a kink: these are then the derivatives
+    on the side where the wheels carrying load now stay in contact.
+    """
+    n = len(positions)
+    d_total, d_moment, d_unloading = [0.0] * n, [0.0] * n, [0.0] * n
+    contact = [q for q in range(n) if loads[q] > 0.0]
+    if not contact:
+        return d_total, d_moment, d_unloading
+    first, last = contact[0], contact[-1]
+    if first == last:
+        d_total[first] = 1.0
+        return d_total, d_moment, d_unloading
+    front = 1.0 if first == 0 else 0.0
+    rear = 1.0 if last == n - 1 else 0.0
+    for derivative, carried, moment in ((d_total, 1.0, 0.0), (d_moment, 0.0, 1.0),
+                                        (d_unloading, front + rear,
+                                         front * positions[first] + rear * positions[last])):
+        mean, mean_load, slope = _profile(positions, first, last, carried, moment)
+        for q in range(first, last + 1):
+            derivative[q] = mean_load + slope * (positions[q] - mean)
+    d_unloading[first] -= front
+    d_unloading[last] -= rear
+    return d_total, d_moment, d_unloading
 
 
 def load_centre(positions: tuple[float, ...], loads: list[float]) -> float:

@@ -87,6 +87,44 @@ def step_torque_driven(
     return omega
 
 
+def coupled_response(
+    fixed: tuple[float, float, float],
+    belt: tuple[float, float, float],
+    tension: tuple[float, float, float],
+    tension_gain: float,
+    radius: float,
+    impulse: float,
+) -> tuple[float, float, float, float, float]:
+    """How forces, belt speed and end unloading respond together to a change of one input.
+
+    ``fixed`` is the change of ``(F_L, F_T, M_z)`` per unit of the input at
+    fixed belt speed and fixed end unloading ``dG``; ``belt`` and ``tension``
+    are their derivatives with respect to ``v_belt`` and to ``dG``.  Two
+    equations close the response:
+
+    - the track tension (eq. 3.2), ``dG = |F_L| sin(alpha)``: ``d(dG) = g dF_L``
+      with ``tension_gain`` ``g = sin(alpha) sign(F_L)`` (0 without tension);
+    - the belt's backward-Euler step (eq. 3.17 dynamic, :func:`step_torque_driven`),
+      ``(J/h) d(omega) = -r dF_L``, with ``impulse = h/J``; 0 holds the belt
+      speed (velocity-driven, or no step taken yet).
+
+    With ``P, b, t`` for ``fixed, belt, tension`` and
+    ``N = 1 - g t_L + (h/J) r^2 b_L``::
+
+        d(v_belt) = -(h/J) r^2 P_L / N,    d(dG) = g P_L / N,
+        dF_i = P_i + b_i d(v_belt) + t_i d(dG)
+
+    Returns ``(dF_L, dF_T, dM_z, d(v_belt), d(dG))``.
+    """
+    denominator = 1.0 - tension_gain * tension[0] + impulse * radius * radius * belt[0]
+    d_belt = -impulse * radius * radius * fixed[0] / denominator
+    d_unloading = tension_gain * fixed[0] / denominator
+    return (fixed[0] + belt[0] * d_belt + tension[0] * d_unloading,
+            fixed[1] + belt[1] * d_belt + tension[1] * d_unloading,
+            fixed[2] + belt[2] * d_belt + tension[2] * d_unloading,
+            d_belt, d_unloading)
+
+
 def step_derivatives(
     track: Track,
     loads,
@@ -103,29 +141,27 @@ def step_derivatives(
     omega_z) that a receiving FMU should use for a step of length ``step``,
     and ``d(omega_drive)/d(tau_drive)`` at the end of that step.  The friction
     enters in its damper (secant) form, :func:`track_fmu.friction.damping_matrix`,
-    which keeps every linearly implicit step dissipative.
+    at fixed wheel loads, which keeps every linearly implicit step dissipative.
 
     Velocity-driven, the belt speed is prescribed: the derivatives are those at
     fixed belt speed and the sprocket speed does not respond to torque.
     Torque-driven, the belt responds within the step as its backward-Euler
-    equation says, ``(J/h) d(omega) = -r (dF_L/dv_j) dv_j - r^2 k d(omega)`` with
-    ``k = dF_L/dv_belt = -dF_L/dv_x``, so
+    equation says (:func:`coupled_response` without tension), so with
+    ``k = dF_L/dv_belt = -dF_L/dv_x``
 
         dF_i/dv_j|step = dF_i/dv_j + (dF_i/dv_x)(dF_L/dv_j) r^2 / (J/h + r^2 k)
         d(omega)/d(tau)|step = 1 / (J/h + r^2 k)
     """
-    damping = track.damping(loads, v_x, v_y, omega_z, v_belt)
+    d = track.damping(loads, v_x, v_y, omega_z, v_belt)
     if not torque_driven:
-        return damping, 0.0
+        return d, 0.0
     p = track.parameters
-    radius_sq = 0.25 * p.D_drive * p.D_drive
-    admittance = 1.0 / (p.J_drive / step - radius_sq * damping.dFL_dvx)
-    gain = radius_sq * admittance
-    d = damping
-    row_L = (d.dFL_dvx, d.dFL_dvy, d.dFL_dwz)
-    k_L, k_T, k_M = d.dFL_dvx * gain, d.dFT_dvx * gain, d.dMz_dvx * gain  # (dF_i/dv_x) r^2 / (J/h + r^2 k)
-    return ForceJacobian(
-        d.dFL_dvx + k_L * row_L[0], d.dFL_dvy + k_L * row_L[1], d.dFL_dwz + k_L * row_L[2],
-        d.dFT_dvx + k_T * row_L[0], d.dFT_dvy + k_T * row_L[1], d.dFT_dwz + k_T * row_L[2],
-        d.dMz_dvx + k_M * row_L[0], d.dMz_dvy + k_M * row_L[1], d.dMz_dwz + k_M * row_L[2],
-    ), admittance
+    radius = 0.5 * p.D_drive
+    impulse = step / p.J_drive
+    belt = (-d.dFL_dvx, -d.dFT_dvx, -d.dMz_dvx)
+    no_tension = (0.0, 0.0, 0.0)
+    x = coupled_response((d.dFL_dvx, d.dFT_dvx, d.dMz_dvx), belt, no_tension, 0.0, radius, impulse)
+    y = coupled_response((d.dFL_dvy, d.dFT_dvy, d.dMz_dvy), belt, no_tension, 0.0, radius, impulse)
+    z = coupled_response((d.dFL_dwz, d.dFT_dwz, d.dMz_dwz), belt, no_tension, 0.0, radius, impulse)
+    admittance = 1.0 / (p.J_drive / step - radius * radius * d.dFL_dvx)
+    return ForceJacobian(x[0], y[0], z[0], x[1], y[1], z[1], x[2], y[2], z[2]), admittance

@@ -6,7 +6,7 @@ pythonfmu FMU for the last).  This module writes the whole file instead, to
 the standard of the Modelica Reference-FMUs:
 
 - UnitDefinitions with the SI base-unit exponents of every unit used, and the
-  unit on every Real;
+  unit on every Real (and its nominal value where one is declared);
 - causality, variability and (where FMI 2.0 allows it) initial on every
   variable, start values on parameters and inputs;
 - ModelStructure: every output with its real direct-feedthrough
@@ -107,6 +107,8 @@ def model_description(slave_class, model_identifier: str, generation_tool: str) 
             type_attributes["min"] = _number(v.minimum)
         if v.maximum is not None:
             type_attributes["max"] = _number(v.maximum)
+        if v.nominal is not None:
+            type_attributes["nominal"] = _number(v.nominal)
         if v.causality in (PARAMETER, INPUT):
             type_attributes["start"] = _number(v.start)
         SubElement(scalar, v.type, type_attributes)

@@ -60,6 +60,12 @@ class Variable:
     them at fmi2SetReal and a parameter outside them at
     fmi2ExitInitializationMode (the physics may refuse more: ranges that
     depend on other parameters, open bounds).
+
+    ``nominal`` (> 0; None: FMI's default 1) is the typical magnitude of a
+    Real, the ``nominal`` of the model description.  The central differences
+    of :mod:`fmu_kit.jacobian` step an input by a fraction of
+    ``max(|value|, nominal)``: an input whose values are far from 1 in its SI
+    unit (a load of 3e4 N, a step response of 1e-5 rad/(N m s)) needs it.
     """
 
     name: str
@@ -71,6 +77,7 @@ class Variable:
     depends_on: tuple[str, ...] = ()
     minimum: Optional[float] = None
     maximum: Optional[float] = None
+    nominal: Optional[float] = None
 
     def __post_init__(self):
         if self.minimum is not None and self.maximum is not None and not self.minimum <= self.maximum:
@@ -79,6 +86,8 @@ class Variable:
                                               and (self.maximum is None or self.start <= self.maximum)):
             raise ValueError(f"variable {self.name}: start {self.start!r} is outside [{self.minimum!r}, "
                              f"{self.maximum!r}]")
+        if self.nominal is not None and not (self.type == REAL and self.nominal > 0.0):
+            raise ValueError(f"variable {self.name}: nominal {self.nominal!r} must be > 0, of a Real")
         if self.type == REAL and self.unit not in UNITS:
             raise ValueError(f"variable {self.name}: unit {self.unit!r} is not in fmu_kit.variables.UNITS")
         if self.type == INTEGER and self.unit is not None:

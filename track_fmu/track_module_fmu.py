@@ -44,6 +44,7 @@ MAX_WHEELS = 20
 
 _defaults = TrackParameters()
 _HALF_REFERENCE_WEIGHT = 12000.0 * 9.81 / 2.0  # N: one track of the reference vehicle at rest
+_NOMINAL_PITCH_MOMENT = 0.1 * _HALF_REFERENCE_WEIGHT  # N m: that load 0.1 m off C (the nominal of M_pitch)
 
 # Declared ranges (fmu_kit.variables.Variable): bounds a real track never leaves, orders of magnitude
 # beyond the reference vehicle (2.67 m, 0.6 m sprocket, 50 kg m^2, 59 kN, 4 m/s).
@@ -100,9 +101,9 @@ VARIABLES = (
              **within(SPEED)),
     Variable("omega_z", INPUT, "Yaw rate of the track", "rad/s", **within(YAW_RATE)),
     Variable("G", INPUT, "Total normal load on the track (<= 0: off the ground)", "N",
-             _HALF_REFERENCE_WEIGHT, **within(LOAD)),
+             _HALF_REFERENCE_WEIGHT, **within(LOAD), nominal=_HALF_REFERENCE_WEIGHT),
     Variable("M_pitch", INPUT, "Pitch moment of the normal load about C, positive nose down "
-             "(x_G = M_pitch/G forward)", "N.m", **within(MOMENT)),
+             "(x_G = M_pitch/G forward)", "N.m", **within(MOMENT), nominal=_NOMINAL_PITCH_MOMENT),
     Variable("tau_drive", INPUT, "Drive torque on the sprocket (torque-driven mode)", "N.m",
              **within(TORQUE)),
     Variable("v_belt_cmd", INPUT, "Prescribed belt speed (velocity-driven mode)", "m/s",

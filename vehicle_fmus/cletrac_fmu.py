@@ -63,6 +63,8 @@ RATIO = (1e-2, 1e3)
 """Gear ratios U_t, U_m."""
 INERTIA = (1e-4, 1e6)
 """Inertias J_c, J_b [kg m^2]."""
+ADMITTANCE = 1e-5
+"""Nominal sprocket step response [rad/(N m s)]: the reference track's at 10 ms steps, gripping (2e-4 free)."""
 
 VARIABLES = (
     # parameters
@@ -97,9 +99,11 @@ VARIABLES = (
     Variable("omega_drive_right", INPUT, "Speed of the right sprocket (right track's omega_drive)", "rad/s",
              **within(SPROCKET_SPEED)),
     Variable("domega_drive_dtau_drive_left", INPUT, "Step response of the left sprocket speed to its torque "
-             "(left track's domega_drive_dtau_drive, >= 0)", "rad/(N.m.s)", minimum=0.0, maximum=1e6),
+             "(left track's domega_drive_dtau_drive, >= 0)", "rad/(N.m.s)", minimum=0.0, maximum=1e6,
+             nominal=ADMITTANCE),
     Variable("domega_drive_dtau_drive_right", INPUT, "Step response of the right sprocket speed to its "
-             "torque (right track's domega_drive_dtau_drive, >= 0)", "rad/(N.m.s)", minimum=0.0, maximum=1e6),
+             "torque (right track's domega_drive_dtau_drive, >= 0)", "rad/(N.m.s)", minimum=0.0, maximum=1e6,
+             nominal=ADMITTANCE),
     # outputs
     Variable("tau_drive_left", OUTPUT, "Drive-shaft torque on the left sprocket over the coming step (its "
              "value at the step end, backward Euler)", "N.m", depends_on=INPUT_NAMES),

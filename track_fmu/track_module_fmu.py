@@ -61,8 +61,15 @@ MOMENT = 1e10
 TORQUE = 1e9
 """|tau_drive| [N m]."""
 
+# Which inputs each output depends on directly, for some parameters (the ModelStructure: exactly where
+# fmi2GetDirectionalDerivative may be non-zero).  Torque-driven, the belt speed ends a step solved with the
+# load set now, so the belt speed and all that depends on it depend on the load too; velocity-driven, on
+# v_belt_cmd.  The load centre is M_pitch/G (the loads keep resultant and moment), the spin pole's
+# e_x = -v_y/omega_z has no belt speed in it, and the sprocket's step response is 0 velocity-driven.
 _LOAD_AND_MOTION = ("v_x", "v_y", "omega_z", "G", "M_pitch", "v_belt_cmd")
-_MOTION = ("v_x", "v_y", "omega_z", "v_belt_cmd")
+_TORQUE_DRIVEN = ("v_x", "v_y", "omega_z", "G", "M_pitch")
+_LOAD = ("G", "M_pitch")
+_YAW = ("v_y", "omega_z")
 
 STEP_DERIVATIVES = (
     ("F_L", "v_x", "N.s/m"), ("F_L", "v_y", "N.s/m"), ("F_L", "omega_z", "N.s/rad"),
@@ -70,6 +77,11 @@ STEP_DERIVATIVES = (
     ("M_z", "v_x", "N.s"), ("M_z", "v_y", "N.s"), ("M_z", "omega_z", "N.m.s/rad"),
 )
 """The step derivatives, in the order of :class:`track_fmu.friction.ForceJacobian`."""
+
+UNCOUPLED = {("F_L", "v_y"), ("F_L", "omega_z"), ("F_T", "v_x"), ("M_z", "v_x")}
+"""The step derivatives that are 0 whatever the inputs: the damper form of the friction couples no
+longitudinal with lateral motion (:func:`track_fmu.friction.damping_matrix`), and the belt responds to
+the longitudinal force only (:func:`track_fmu.drive.step_derivatives`)."""
 
 VARIABLES = (
     # parameters
@@ -114,26 +126,26 @@ VARIABLES = (
     Variable("F_T", OUTPUT, "Transverse ground force on the track at C, left positive", "N",
              depends_on=_LOAD_AND_MOTION),
     Variable("M_z", OUTPUT, "Yaw moment of the ground forces about C", "N.m", depends_on=_LOAD_AND_MOTION),
-    Variable("x_G", OUTPUT, "Where the normal load acts, forward of C", "m", depends_on=_LOAD_AND_MOTION),
-    Variable("C_G", OUTPUT, "Non-dimensional load centre 1 - 2 x_G/L (1: centred)", "1",
-             depends_on=_LOAD_AND_MOTION),
+    Variable("x_G", OUTPUT, "Where the normal load acts, forward of C", "m", depends_on=_LOAD),
+    Variable("C_G", OUTPUT, "Non-dimensional load centre 1 - 2 x_G/L (1: centred)", "1", depends_on=_LOAD),
     Variable("omega_drive", OUTPUT, "Sprocket angular speed", "rad/s", depends_on=_LOAD_AND_MOTION),
     Variable("v_belt", OUTPUT, "Belt (pad) speed relative to the track assembly, forward driving "
              "positive", "m/s", depends_on=_LOAD_AND_MOTION),
     Variable("tau_reaction", OUTPUT, "Ground reaction torque on the sprocket, F_L D_drive/2", "N.m",
              depends_on=_LOAD_AND_MOTION),
     Variable("e_x", OUTPUT, "Spin pole along the track (eq. 3.5; +-1e6 m when omega_z = 0)", "m",
-             depends_on=_MOTION),
+             depends_on=_YAW),
     Variable("e_y", OUTPUT, "Spin pole across the track (eq. 3.6; +-1e6 m when omega_z = 0)", "m",
-             depends_on=_MOTION),
+             depends_on=_LOAD_AND_MOTION),
 ) + tuple(
     Variable(f"d{force}_d{velocity}", OUTPUT, f"Derivative of {force} with respect to {velocity} over one "
-             "step, belt response included (docs/coupling.md)", unit, depends_on=_LOAD_AND_MOTION)
+             "step, belt response included (docs/coupling.md)", unit,
+             depends_on=() if (force, velocity) in UNCOUPLED else _LOAD_AND_MOTION)
     for force, velocity, unit in STEP_DERIVATIVES
 ) + (
     Variable("domega_drive_dtau_drive", OUTPUT, "Response of the sprocket speed at the end of a step to "
              "the drive torque (0 velocity-driven; docs/coupling.md)", "rad/(N.m.s)",
-             depends_on=_LOAD_AND_MOTION),
+             depends_on=_TORQUE_DRIVEN),
 ) + tuple(
     Variable(f"G_wheel[{q}]", OUTPUT, f"Normal load under road wheel {q} (1: front); 0 beyond n", "N",
              depends_on=_LOAD_AND_MOTION)

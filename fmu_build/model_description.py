@@ -10,11 +10,14 @@ the standard of the Modelica Reference-FMUs:
 - causality, variability and (where FMI 2.0 allows it) initial on every
   variable, start values on parameters and inputs;
 - ModelStructure: every output with its real direct-feedthrough
-  ``dependencies`` (from ``Variable.depends_on``) and the complete
-  InitialUnknowns list (every output; they depend on their inputs and on the
-  parameters);
+  ``dependencies`` (from ``Variable.depends_on``: exactly the inputs whose
+  partial derivative fmi2GetDirectionalDerivative may give non-zero, for some
+  parameters), each of ``dependenciesKind`` "dependent" (the outputs are
+  nonlinear in their inputs), and the complete InitialUnknowns list (every
+  output; they depend on their inputs and on the parameters);
 - truthful co-simulation capabilities: variable step size, FMU state get/set
-  and serialisation (the shells store every internal state), no execution
+  and serialisation (the shells store every internal state), directional
+  derivatives (:mod:`fmu_kit.jacobian` through the FMI shim), no execution
   tool needed (the FMI shim loads the Python the FMU was built with).
 
 The GUID is derived from the content, so an unchanged FMU builds to the same
@@ -41,7 +44,7 @@ CO_SIMULATION_CAPABILITIES = {
     "canNotUseMemoryManagementFunctions": "true",
     "canGetAndSetFMUstate": "true",
     "canSerializeFMUstate": "true",
-    "providesDirectionalDerivative": "false",
+    "providesDirectionalDerivative": "true",
 }
 
 LOG_CATEGORIES = {
@@ -123,7 +126,8 @@ def model_description(slave_class, model_identifier: str, generation_tool: str) 
             continue
         inputs = sorted(index[name] for name in v.depends_on)
         SubElement(outputs, "Unknown", {"index": str(index[v.name]),
-                                        "dependencies": " ".join(map(str, inputs))})
+                                        "dependencies": " ".join(map(str, inputs)),
+                                        "dependenciesKind": " ".join(["dependent"] * len(inputs))})
         SubElement(initial_unknowns, "Unknown", {
             "index": str(index[v.name]),
             "dependencies": " ".join(map(str, sorted(inputs + parameters))),

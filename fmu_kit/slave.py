@@ -10,6 +10,9 @@ subclass, which provides:
 - ``start_states()``: set the internal states at the end of initialisation;
 - ``compute_outputs()``: write every output from inputs and states;
 - ``advance(step)``: integrate the internal states over one step, inputs held;
+- optionally ``analytic_derivatives()``: the partial derivatives of outputs
+  with respect to inputs that the physics gives analytically (the others are
+  central differences of ``compute_outputs``, :mod:`fmu_kit.jacobian`);
 - ``STATE``: the NamedTuple type of the internal states, which the shell keeps
   in ``self.state`` (one immutable value: saving it for a rollback or an FMU
   state costs nothing, and the physics takes and returns it whole).
@@ -38,6 +41,13 @@ What the base class guarantees to an FMI host:
   last finite outputs are kept (outputs are computed lazily, so a step whose
   end state gives non-finite outputs is refused at the next fmi2GetReal or
   fmi2DoStep, whose message names that step);
+- fmi2GetDirectionalDerivative (through the FMI shim) gives ``J dvKnown``
+  with ``J[i][j] = d(output i)/d(input j)`` at the current state and inputs,
+  0 wherever the model description declares no dependency; a reference that
+  is not a Real output (unknowns) or a Real input (knowns), a seed that is not
+  finite, a call before a successful initialisation and a derivative that
+  comes out non-finite are refused with an error naming them, and nothing
+  is returned;
 - the FMU state (get/set and serialise) holds every value and internal state;
   a state that is not one of this FMU's (corrupt bytes, another FMU's state,
   a value that is not a finite number of the variable's type or, for an
@@ -55,11 +65,12 @@ import sys
 import threading
 import typing
 import weakref
-from typing import Any, Dict, List, NamedTuple
+from typing import Any, Dict, List, NamedTuple, Tuple
 
 from pythonfmu import Fmi2Slave, Integer, Real
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
 
+from .jacobian import central_difference, directional_derivative
 from .variables import INPUT, INTEGER, OUTPUT, PARAMETER, Variable
 
 _isfinite = math.isfinite
@@ -181,6 +192,8 @@ class FmuSlave(Fmi2Slave):
         first = self._output_refs[0] if self._output_refs else 0
         contiguous = self._output_refs == list(range(first, first + len(self._output_refs)))
         self._output_slice = slice(first, first + len(self._output_refs)) if contiguous else None
+        self._output_position = {vr: k for k, vr in enumerate(self._output_refs)}  # in compute_outputs
+        self._direct_inputs = [frozenset(self.vr[name] for name in v.depends_on) for v in variables]
         self._consecutive: Dict[tuple, List[int]] = {}  # (first, end) -> the run of references, made once
         defaults = self.STATE._field_defaults
         self.state = self.STATE._make(defaults.get(name, 0.0) for name in self.STATE._fields)  # 0 where none
@@ -226,6 +239,16 @@ class FmuSlave(Fmi2Slave):
 
     def advance(self, step: float) -> None:
         raise NotImplementedError
+
+    def analytic_derivatives(self) -> Dict[Tuple[str, str], float]:
+        """``{(output, input): d(output)/d(input)}`` at the current state and inputs, where the physics has it.
+
+        Called with the outputs computed for the inputs set now (:meth:`current`
+        reads them).  Only pairs the output's ``depends_on`` declares are used;
+        every other declared pair is a central difference of
+        :meth:`compute_outputs` (:mod:`fmu_kit.jacobian`).  None here.
+        """
+        return {}
 
     # ---- helpers for the shells -----------------------------------------
     def value(self, name: str):
@@ -331,6 +354,66 @@ class FmuSlave(Fmi2Slave):
         except IndexError:
             self._unknown_reference(vrs, "0 is returned for it")
             return [values[vr] if vr < len(values) else 0 for vr in vrs]
+
+    def get_directional_derivative(self, vUnknown_ref, vKnown_ref, dvKnown) -> List[float] | None:
+        """fmi2GetDirectionalDerivative (the FMI shim calls it): ``J dvKnown`` for the outputs ``vUnknown_ref``.
+
+        ``J[i][j] = d(output i)/d(input j)`` at the current state and inputs
+        (:mod:`fmu_kit.jacobian`).  None, with an error logged that names the
+        reference or the value, if the call is refused; never a list with a
+        value that is not finite.
+        """
+        call = f"{self.instance_name}: fmi2GetDirectionalDerivative"
+        if not self.initialized:
+            self.error(f"{call} before a successful fmi2ExitInitializationMode: the derivatives are those at "
+                       "a communication point; refused")
+            return None
+        problem = self._derivative_request_problem(vUnknown_ref, vKnown_ref, dvKnown)
+        if problem is not None:
+            self.error(f"{call}: {problem}; refused")
+            return None
+        if self._outputs_stale and not self._refresh_outputs():
+            self.error(f"{call}: the outputs for the inputs set now cannot be computed (the message before); "
+                       "refused")
+            return None
+        try:
+            derivatives = directional_derivative(self.VARIABLES, self._direct_inputs, self._output_position,
+                                                 self.analytic_derivatives, self._difference, vUnknown_ref,
+                                                 vKnown_ref, dvKnown)
+        except Exception as exc:  # never let pythonfmu or the shim see an exception
+            self.error(f"{call}: computing the derivatives failed: {exc!r} for {self._conditions()}; refused")
+            return None
+        k = _first_non_finite(derivatives)
+        if k is not None:
+            self.error(f"{call}: the derivative of {self.VARIABLES[vUnknown_ref[k]].name} = {derivatives[k]!r} "
+                       f"is not finite for {self._conditions()}; refused")
+            return None
+        return derivatives
+
+    def _difference(self, vr: int) -> List[float]:
+        """Every output's central difference in input ``vr`` (:func:`fmu_kit.jacobian.central_difference`)."""
+        try:
+            return central_difference(self.compute_outputs, self.values, vr, self.VARIABLES[vr].nominal or 1.0)
+        finally:
+            self._outputs_stale = True  # what compute_outputs keeps is that of the last difference
+
+    def _derivative_request_problem(self, unknowns, knowns, seeds) -> str | None:
+        """Why the references and seeds of fmi2GetDirectionalDerivative are refused (None if they are not)."""
+        variables, count = self.VARIABLES, len(self.VARIABLES)
+        for role, refs, causality in (("unknown", unknowns, OUTPUT), ("known", knowns, INPUT)):
+            for vr in refs:
+                if not 0 <= vr < count:
+                    return (f"{role} value reference {vr} names no variable of this FMU (its value references "
+                            f"are 0 to {count - 1})")
+                v = variables[vr]
+                if v.causality != causality or v.type == INTEGER:
+                    kind = f"an Integer {v.causality}" if v.type == INTEGER else article(v.causality)
+                    return (f"{role} value reference {vr} is {v.name}, {kind}: the {role}s are the Real "
+                            f"{causality}s")
+        for vr, seed in zip(knowns, seeds):
+            if not _finite(seed):
+                return f"dvKnown = {seed!r} for {variables[vr].name} is not a finite number"
+        return None
 
     def _unknown_reference(self, vrs, consequence: str) -> None:
         """Log the error of the first value reference in ``vrs`` that names no variable."""
@@ -558,6 +641,11 @@ class FmuSlave(Fmi2Slave):
                                    for name, value in state["states"].items()})
         self._last_step = None
         self._outputs_stale = True
+
+
+def article(causality: str) -> str:
+    """``an input``, ``an output``, ``a parameter``: a causality for a message."""
+    return f"{'an' if causality[0] in 'aeiou' else 'a'} {causality}"
 
 
 def type_zero(variable: Variable):

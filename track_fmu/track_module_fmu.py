@@ -22,6 +22,13 @@ response to the drive torque, for the stable coupling of docs/coupling.md.
 all ground forces are zero.  Per-wheel loads are the outputs ``G_wheel[q]``
 for q = 1..20 (front to rear); wheels beyond ``n`` report 0.
 
+fmi2GetDirectionalDerivative gives the partial derivatives of the outputs
+with respect to the inputs at the communication point, the belt step and the
+track tension included: analytic for the forces, the sprocket and belt speed,
+the reaction torque and the wheel loads (:mod:`track_fmu.partials`, from the
+force law's own tangent), central differences for the others
+(:mod:`fmu_kit.jacobian`).
+
 Every parameter and input declares the range the model computes with (the
 constants below; ``min``/``max`` in the model description): an input outside
 it is refused at fmi2SetReal, a parameter at fmi2ExitInitializationMode, each
@@ -37,6 +44,7 @@ from fmu_kit.variables import INPUT, INTEGER, OUTPUT, PARAMETER, Variable, withi
 from pythonfmu import DefaultExperiment
 
 from .drive import step_derivatives, step_torque_driven
+from .partials import KNOWNS, input_derivatives
 from .track import DRIVE_TORQUE, DRIVE_VELOCITY, Track, TrackParameters
 
 MAX_WHEELS = 20
@@ -236,6 +244,28 @@ class TrackModuleSlave(FmuSlave):
         return (r.F_L, r.F_T, r.M_z, r.x_G, r.C_G, v_belt / self.radius, v_belt,
                 r.F_L * self.radius, r.e_x, r.e_y) + tuple(derivatives) + (
                 sprocket_admittance,) + wheel_loads + (r.n_contact,)
+
+    def analytic_derivatives(self):
+        """Forces, sprocket and belt speed, reaction torque and wheel loads (:mod:`track_fmu.partials`).
+
+        The others (x_G, C_G, e_x, e_y, the step derivatives and
+        domega_drive_dtau_drive) are central differences.
+        """
+        current, s, p = self.current, self.state, self.model.parameters
+        loads = [current(f"G_wheel[{q}]") for q in range(1, p.n + 1)]
+        torque_stepped = self.drive_mode == DRIVE_TORQUE and s.stepped
+        columns = input_derivatives(self.model, loads, self.values[self._inputs[0]], self.values[self._inputs[1]],
+                                    self.values[self._inputs[2]], current("v_belt"), current("F_L"),
+                                    s.derivative_step / p.J_drive if torque_stepped else 0.0,
+                                    self.drive_mode == DRIVE_VELOCITY)
+        derivatives = {}
+        for known in KNOWNS:
+            d = columns[known]
+            derivatives.update({("F_L", known): d.F_L, ("F_T", known): d.F_T, ("M_z", known): d.M_z,
+                                ("v_belt", known): d.v_belt, ("omega_drive", known): d.v_belt / self.radius,
+                                ("tau_reaction", known): d.F_L * self.radius})
+            derivatives.update({(f"G_wheel[{q}]", known): d.wheel_loads[q - 1] for q in range(1, p.n + 1)})
+        return derivatives
 
     def advance(self, step):
         """Start a new step: the belt speed now is its start, the drive torque now is held over it."""

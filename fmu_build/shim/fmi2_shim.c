@@ -36,7 +36,8 @@
  *
  *  5. Direct calls (see "Direct calls" below): fmi2GetReal, fmi2GetInteger,
  *     fmi2SetReal, fmi2SetInteger and fmi2DoStep of an fmu_kit slave go
- *     straight to its Python methods, without pythonfmu's per-call layer.
+ *     straight to its Python methods, without pythonfmu's per-call layer;
+ *     so does fmi2GetDirectionalDerivative, which pythonfmu does not have.
  *
  *  6. Argument checks (see "Arguments" below): no argument a host passes
  *     aborts or crashes the process, fmi2Instantiate refuses another FMU's
@@ -121,6 +122,16 @@
  * kind is never recorded, and its instance simply forwards every call.
  * fmi2Reset (which makes pythonfmu create a new object) claims again.
  *
+ * fmi2GetDirectionalDerivative, which pythonfmu 0.7.0 answers "not
+ * supported", is always a direct call of an fmu_kit slave's
+ * get_directional_derivative (fmu_kit.slave, fmu_kit.jacobian): it returns
+ * the derivatives, or None after logging why it refuses the call (a
+ * reference that is not a Real output or input, a seed that is not finite,
+ * a call before the end of initialisation, derivatives that are not
+ * finite).  dvUnknown is written only with nUnknown finite numbers; a
+ * refusal is fmi2Error and, since it changes nothing in the instance, no
+ * change of state (like a refused argument, below).
+ *
  * Everything else stays pythonfmu's: when a direct call leaves messages in
  * the slave's log queue, the shim forwards an empty fmi2SetReal (a no-op
  * for every fmu_kit slave), whose end drains the queue through pythonfmu's
@@ -129,7 +140,8 @@
  * and gives fmi2Fatal, as it would through pythonfmu.  fmi2GetRealStatus
  * (fmi2LastSuccessfulTime) is answered from the direct steps.  Setting the
  * environment variable FMU_KIT_SHIM_FORWARD_ALL=1 before fmi2Instantiate
- * forwards every call (for comparisons).
+ * forwards every call pythonfmu can answer (for comparisons): all but
+ * fmi2GetDirectionalDerivative.
  *
  * Arguments
  * ---------
@@ -173,6 +185,7 @@
 
 #include <dlfcn.h>
 #include <limits.h>
+#include <math.h>
 #include <pthread.h>
 #include <stddef.h>
 #include <stdarg.h>
@@ -298,10 +311,12 @@ typedef struct {
     fmi2Status call_status;
 
     /* Direct calls (see the top comment): the slave's Python object and its
-       log queue (strong references; NULL: every call is forwarded), and the
-       end of the last direct step, for fmi2LastSuccessfulTime. */
+       log queue (strong references; NULL: every call is forwarded), whether
+       the five per-step calls go to it (not with FMU_KIT_SHIM_FORWARD_ALL=1),
+       and the end of the last direct step, for fmi2LastSuccessfulTime. */
     void *slave;
     void *log_queue;
+    int direct_calls;
     int stepped_directly;
     fmi2Real last_successful_time;
 } Shim;
@@ -566,7 +581,7 @@ static struct {
     PyObj *none;
     /* Interned method names. */
     PyObj *claim_new_slave, *get_log_queue, *get_real, *get_integer, *set_real,
-          *set_integer, *do_step;
+          *set_integer, *do_step, *get_directional_derivative;
 } py;
 static int py_ready; /* py is complete: direct calls are possible */
 
@@ -593,8 +608,9 @@ static void resolve_python(void)
     py.set_real = py.PyUnicode_InternFromString("set_real");
     py.set_integer = py.PyUnicode_InternFromString("set_integer");
     py.do_step = py.PyUnicode_InternFromString("do_step");
+    py.get_directional_derivative = py.PyUnicode_InternFromString("get_directional_derivative");
     py_ready = py.claim_new_slave && py.get_log_queue && py.get_real && py.get_integer
-               && py.set_real && py.set_integer && py.do_step;
+               && py.set_real && py.set_integer && py.do_step && py.get_directional_derivative;
     py.PyErr_Clear();
     py.PyGILState_Release(gil);
 }
@@ -633,6 +649,7 @@ static void release_slave(Shim *s)
     py_release(s->log_queue);
     py.PyGILState_Release(gil);
     s->slave = s->log_queue = NULL;
+    s->direct_calls = 0;
 }
 
 /* Discards an unclaimed slave of this thread before a forwarded call that
@@ -648,8 +665,9 @@ static void forget_new_slave(const Shim *s)
 }
 
 /* After a forwarded fmi2Instantiate or fmi2Reset (`fn`): takes the slave that
-   call created, unless FMU_KIT_SHIM_FORWARD_ALL is set, and says so in an
-   fmi2OK message (logged if the host asked for logging). */
+   call created for the direct calls, the five per-step ones unless
+   FMU_KIT_SHIM_FORWARD_ALL is set, and says so in an fmi2OK message (logged
+   if the host asked for logging). */
 static void take_new_slave(Shim *s, const char *fn)
 {
     const char *forward_all = getenv("FMU_KIT_SHIM_FORWARD_ALL");
@@ -664,15 +682,15 @@ static void take_new_slave(Shim *s, const char *fn)
     if (slave != NULL)
         queue = py.PyObject_CallMethodObjArgs(slave, py.get_log_queue, NULL);
     py.PyErr_Clear();
-    if (queue == NULL || (forward_all != NULL && strcmp(forward_all, "1") == 0)) {
-        py_release(queue);
+    if (queue == NULL) {
         py_release(slave);
     } else {
         s->slave = slave;
         s->log_queue = queue;
+        s->direct_calls = !(forward_all != NULL && strcmp(forward_all, "1") == 0);
     }
     py.PyGILState_Release(gil);
-    if (s->slave != NULL)
+    if (s->direct_calls)
         shim_log(s, fmi2OK, "%s: fmi2GetReal, fmi2GetInteger, fmi2SetReal, fmi2SetInteger and "
                  "fmi2DoStep call the fmu_kit slave directly", fn);
 }
@@ -777,6 +795,58 @@ static fmi2Status direct_step(Shim *s, fmi2Real time, fmi2Real step)
     s->stepped_directly = 1;
     s->last_successful_time = done > 0 ? time + step : time;
     return done > 0 ? fmi2OK : fmi2Discard;
+}
+
+/* get_directional_derivative (see "Direct calls" in the top comment): fills
+   `derivatives` and returns fmi2OK if the slave gave n_unknown finite numbers;
+   otherwise writes nothing and returns fmi2Error (the slave has logged why,
+   or the shim logs it here). */
+static fmi2Status direct_derivative(Shim *s, const fmi2ValueReference unknowns[],
+                                    size_t n_unknown, const fmi2ValueReference knowns[],
+                                    size_t n_known, const fmi2Real seeds[],
+                                    fmi2Real derivatives[])
+{
+    const char *fn = "fmi2GetDirectionalDerivative";
+    int gil = py.PyGILState_Ensure();
+    PyObj *u = py_list(n_unknown, unknowns, NULL, NULL);
+    PyObj *k = u ? py_list(n_known, knowns, NULL, NULL) : NULL;
+    PyObj *d = k ? py_list(n_known, NULL, NULL, seeds) : NULL;
+    PyObj *result = d ? py.PyObject_CallMethodObjArgs(s->slave, py.get_directional_derivative,
+                                                      u, k, d, NULL)
+                      : NULL;
+    fmi2Real *values = malloc((n_unknown > 0 ? n_unknown : 1) * sizeof *values);
+    fmi2Status status = fmi2Error;
+    size_t i = 0;
+    py_release(u);
+    py_release(k);
+    py_release(d);
+    if (values == NULL) {
+        shim_log(s, fmi2Error, "%s: out of memory", fn);
+    } else if (result != NULL && result != py.none) { /* None: refused, the slave said why */
+        if (py.PyList_Size(result) != (ptrdiff_t)n_unknown && py.PyErr_Occurred() == NULL) {
+            shim_log(s, fmi2Fatal, "%s: the slave returned no list of %zu values", fn,
+                     n_unknown);
+            s->call_status = fmi2Fatal;
+        }
+        for (i = 0; i < n_unknown && py.PyErr_Occurred() == NULL && s->call_status < fmi2Fatal;
+             i++) {
+            values[i] = py.PyFloat_AsDouble(py.PyList_GetItem(result, (ptrdiff_t)i));
+            if (py.PyErr_Occurred() == NULL && !isfinite(values[i])) {
+                shim_log(s, fmi2Error, "%s: the derivative of value reference %u is %g, not "
+                         "finite; nothing written", fn, (unsigned)unknowns[i], values[i]);
+                break;
+            }
+        }
+        if (i == n_unknown && py.PyErr_Occurred() == NULL && s->call_status < fmi2Fatal) {
+            if (n_unknown > 0) /* dvUnknown may be NULL then */
+                memcpy(derivatives, values, n_unknown * sizeof *values);
+            status = fmi2OK;
+        }
+    }
+    free(values);
+    py_release(result);
+    end_direct_call(s, fn, gil);
+    return status;
 }
 
 /* ------------------------------------------------------------------------ */
@@ -1275,7 +1345,7 @@ fmi2Status fmi2Reset(fmi2Component c)
                           ValueType value[])                                        \
     {                                                                               \
         VALUE_ACCESS_CHECKS(Name, allowed)                                          \
-        if (s->slave == NULL)                                                       \
+        if (!s->direct_calls)                                                       \
             return FORWARD(Name(s->inner, vr, nvr, value), KEEP_STATE, KEEP_STATE); \
         s->call_status = fmi2OK;                                                    \
         direct;                                                                     \
@@ -1526,6 +1596,7 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c,
                                         const fmi2ValueReference vKnown_ref[], size_t nKnown,
                                         const fmi2Real dvKnown[], fmi2Real dvUnknown[])
 {
+    fmi2Status status;
     GUARD("fmi2GetDirectionalDerivative", MASK_GET);
     if (nUnknown > 0) {
         REQUIRE_COUNT("fmi2GetDirectionalDerivative", nUnknown);
@@ -1537,9 +1608,18 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c,
         REQUIRE("fmi2GetDirectionalDerivative", vKnown_ref);
         REQUIRE("fmi2GetDirectionalDerivative", dvKnown);
     }
-    return FORWARD(GetDirectionalDerivative(s->inner, vUnknown_ref, nUnknown, vKnown_ref,
-                                            nKnown, dvKnown, dvUnknown),
-                   KEEP_STATE, KEEP_STATE);
+    if (s->slave == NULL)
+        return FORWARD(GetDirectionalDerivative(s->inner, vUnknown_ref, nUnknown, vKnown_ref,
+                                                nKnown, dvKnown, dvUnknown),
+                       KEEP_STATE, KEEP_STATE);
+    /* A refusal (fmi2Error) changes nothing, so keeps the state (see "Direct
+       calls" in the top comment); only an exception escaping the slave is
+       fatal. */
+    s->call_status = fmi2OK;
+    status = direct_derivative(s, vUnknown_ref, nUnknown, vKnown_ref, nKnown, dvKnown, dvUnknown);
+    if (s->call_status > status)
+        status = s->call_status;
+    return status == fmi2Fatal ? finish_call(s, status, KEEP_STATE, KEEP_STATE) : status;
 }
 
 /* ------------------------------------------------------------------------ */
@@ -1582,7 +1662,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     GUARD("fmi2DoStep", ST_STEP_COMPLETE);
     /* Python do_step returning False gives fmi2Discard (-> stepFailed); with
        an error logged during the step it becomes fmi2Error (-> error). */
-    if (s->slave != NULL) {
+    if (s->direct_calls) {
         s->call_status = fmi2OK;
         return finish_call(s, direct_step(s, currentCommunicationPoint, communicationStepSize),
                            ST_STEP_COMPLETE, ST_STEP_FAILED);

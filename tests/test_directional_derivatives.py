@@ -35,6 +35,7 @@ import pytest
 
 from cosim.host import FMICallException
 from fmu_kit.jacobian import STEP_FACTOR
+from track_fmu.track_module_fmu import UNCOUPLED
 
 HOST_SOURCE = Path(__file__).resolve().parent / "c_host_fmus" / "derivative_host.c"
 OK, ERROR = 0, 3
@@ -303,20 +304,25 @@ def test_a_directional_derivative_is_the_jacobian_times_the_seed(point, fmu_file
 def test_every_declared_dependency_is_non_zero_somewhere_and_the_structure_is_declared(fmu_files, at_point):
     """ModelStructure/Outputs is exactly the structure of J: every dependency is non-zero at some point.
 
-    (J is 0 wherever no dependency is declared: each point's test.)  Every
+    (J is 0 wherever no dependency is declared: each point's test.)  The one
+    exception is declared: TrackModule's four step derivatives that are 0
+    whatever the inputs keep the others' dependencies, so that a master reads
+    a track's coupling outputs together; their J is 0 everywhere.  Every
     dependency has dependenciesKind "dependent", and the model description
     says it provides directional derivatives.
     """
+    always_zero = {f"d{force}_d{velocity}" for force, velocity in UNCOUPLED}
     non_zero: dict[str, set] = {identifier: set() for identifier in fmu_files}
     for point in POINTS:
         fmu = fmu_files[point.identifier]
         jacobian = _jacobian(at_point(point), _real(fmu, "output"), _real(fmu, "input"))
         non_zero[point.identifier] |= {key for key, value in jacobian.items() if value != 0.0}
+        assert all(value == 0.0 for (output, _), value in jacobian.items() if output in always_zero)
     for identifier, fmu in fmu_files.items():
         md = fmu.model_description
         assert md.coSimulation.providesDirectionalDerivative
         real_outputs = {v.name for v in _real(fmu, "output")}
-        declared = {key for key in _declared(fmu) if key[0] in real_outputs}
+        declared = {key for key in _declared(fmu) if key[0] in real_outputs and key[0] not in always_zero}
         assert declared == non_zero[identifier], (identifier, sorted(declared - non_zero[identifier]),
                                                   sorted(non_zero[identifier] - declared))
         for unknown in md.outputs:

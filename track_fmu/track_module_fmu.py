@@ -89,7 +89,10 @@ STEP_DERIVATIVES = (
 UNCOUPLED = {("F_L", "v_y"), ("F_L", "omega_z"), ("F_T", "v_x"), ("M_z", "v_x")}
 """The step derivatives that are 0 whatever the inputs: the damper form of the friction couples no
 longitudinal with lateral motion (:func:`track_fmu.friction.damping_matrix`), and the belt responds to
-the longitudinal force only (:func:`track_fmu.drive.step_derivatives`)."""
+the longitudinal force only (:func:`track_fmu.drive.step_derivatives`).  They declare the dependencies
+of the other step derivatives all the same, the only declared dependencies whose partial derivative is
+always 0: a Gauss-Seidel master then reads a track's coupling outputs together, once per step (with no
+dependencies they would sort before the forces, and each track would be read twice)."""
 
 VARIABLES = (
     # parameters
@@ -147,8 +150,7 @@ VARIABLES = (
              depends_on=_LOAD_AND_MOTION),
 ) + tuple(
     Variable(f"d{force}_d{velocity}", OUTPUT, f"Derivative of {force} with respect to {velocity} over one "
-             "step, belt response included (docs/coupling.md)", unit,
-             depends_on=() if (force, velocity) in UNCOUPLED else _LOAD_AND_MOTION)
+             "step, belt response included (docs/coupling.md)", unit, depends_on=_LOAD_AND_MOTION)
     for force, velocity, unit in STEP_DERIVATIVES
 ) + (
     Variable("domega_drive_dtau_drive", OUTPUT, "Response of the sprocket speed at the end of a step to "

@@ -254,12 +254,11 @@ class TrackModuleSlave(FmuSlave):
         domega_drive_dtau_drive) are central differences.
         """
         current, s, p = self.current, self.state, self.model.parameters
+        v_x, v_y, omega_z = (self.values[i] for i in self._inputs[:3])
         loads = [current(f"G_wheel[{q}]") for q in range(1, p.n + 1)]
-        torque_stepped = self.drive_mode == DRIVE_TORQUE and s.stepped
-        columns = input_derivatives(self.model, loads, self.values[self._inputs[0]], self.values[self._inputs[1]],
-                                    self.values[self._inputs[2]], current("v_belt"), current("F_L"),
-                                    s.derivative_step / p.J_drive if torque_stepped else 0.0,
-                                    self.drive_mode == DRIVE_VELOCITY)
+        impulse = s.derivative_step / p.J_drive if self.drive_mode == DRIVE_TORQUE and s.stepped else 0.0
+        columns = input_derivatives(self.model, loads, v_x, v_y, omega_z, current("v_belt"), current("F_L"),
+                                    impulse, self.drive_mode == DRIVE_VELOCITY)
         derivatives = {}
         for known in KNOWNS:
             d = columns[known]

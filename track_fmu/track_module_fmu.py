@@ -22,6 +22,13 @@ response to the drive torque, for the stable coupling of docs/coupling.md.
 all ground forces are zero.  Per-wheel loads are the outputs ``G_wheel[q]``
 for q = 1..20 (front to rear); wheels beyond ``n`` report 0.
 
+fmi2GetDirectionalDerivative gives the partial derivatives of the outputs
+with respect to the inputs at the communication point, the belt step and the
+track tension included: analytic for the forces, the sprocket and belt speed,
+the reaction torque and the wheel loads (:mod:`track_fmu.partials`, from the
+force law's own tangent), central differences for the others
+(:mod:`fmu_kit.jacobian`).
+
 Every parameter and input declares the range the model computes with (the
 constants below; ``min``/``max`` in the model description): an input outside
 it is refused at fmi2SetReal, a parameter at fmi2ExitInitializationMode, each
@@ -37,6 +44,7 @@ from fmu_kit.variables import INPUT, INTEGER, OUTPUT, PARAMETER, Variable, withi
 from pythonfmu import DefaultExperiment
 
 from .drive import step_derivatives, step_torque_driven
+from .partials import KNOWNS, input_derivatives
 from .track import DRIVE_TORQUE, DRIVE_VELOCITY, Track, TrackParameters
 
 MAX_WHEELS = 20
@@ -44,6 +52,7 @@ MAX_WHEELS = 20
 
 _defaults = TrackParameters()
 _HALF_REFERENCE_WEIGHT = 12000.0 * 9.81 / 2.0  # N: one track of the reference vehicle at rest
+_NOMINAL_PITCH_MOMENT = 0.1 * _HALF_REFERENCE_WEIGHT  # N m: that load 0.1 m off C (the nominal of M_pitch)
 
 # Declared ranges (fmu_kit.variables.Variable): bounds a real track never leaves, orders of magnitude
 # beyond the reference vehicle (2.67 m, 0.6 m sprocket, 50 kg m^2, 59 kN, 4 m/s).
@@ -60,8 +69,15 @@ MOMENT = 1e10
 TORQUE = 1e9
 """|tau_drive| [N m]."""
 
+# Which inputs each output depends on directly, for some parameters (the ModelStructure: exactly where
+# fmi2GetDirectionalDerivative may be non-zero).  Torque-driven, the belt speed ends a step solved with the
+# load set now, so the belt speed and all that depends on it depend on the load too; velocity-driven, on
+# v_belt_cmd.  The load centre is M_pitch/G (the loads keep resultant and moment), the spin pole's
+# e_x = -v_y/omega_z has no belt speed in it, and the sprocket's step response is 0 velocity-driven.
 _LOAD_AND_MOTION = ("v_x", "v_y", "omega_z", "G", "M_pitch", "v_belt_cmd")
-_MOTION = ("v_x", "v_y", "omega_z", "v_belt_cmd")
+_TORQUE_DRIVEN = ("v_x", "v_y", "omega_z", "G", "M_pitch")
+_LOAD = ("G", "M_pitch")
+_YAW = ("v_y", "omega_z")
 
 STEP_DERIVATIVES = (
     ("F_L", "v_x", "N.s/m"), ("F_L", "v_y", "N.s/m"), ("F_L", "omega_z", "N.s/rad"),
@@ -69,6 +85,14 @@ STEP_DERIVATIVES = (
     ("M_z", "v_x", "N.s"), ("M_z", "v_y", "N.s"), ("M_z", "omega_z", "N.m.s/rad"),
 )
 """The step derivatives, in the order of :class:`track_fmu.friction.ForceJacobian`."""
+
+UNCOUPLED = {("F_L", "v_y"), ("F_L", "omega_z"), ("F_T", "v_x"), ("M_z", "v_x")}
+"""The step derivatives that are 0 whatever the inputs: the damper form of the friction couples no
+longitudinal with lateral motion (:func:`track_fmu.friction.damping_matrix`), and the belt responds to
+the longitudinal force only (:func:`track_fmu.drive.step_derivatives`).  They declare the dependencies
+of the other step derivatives all the same, the only declared dependencies whose partial derivative is
+always 0: a Gauss-Seidel master then reads a track's coupling outputs together, once per step (with no
+dependencies they would sort before the forces, and each track would be read twice)."""
 
 VARIABLES = (
     # parameters
@@ -100,9 +124,9 @@ VARIABLES = (
              **within(SPEED)),
     Variable("omega_z", INPUT, "Yaw rate of the track", "rad/s", **within(YAW_RATE)),
     Variable("G", INPUT, "Total normal load on the track (<= 0: off the ground)", "N",
-             _HALF_REFERENCE_WEIGHT, **within(LOAD)),
+             _HALF_REFERENCE_WEIGHT, **within(LOAD), nominal=_HALF_REFERENCE_WEIGHT),
     Variable("M_pitch", INPUT, "Pitch moment of the normal load about C, positive nose down "
-             "(x_G = M_pitch/G forward)", "N.m", **within(MOMENT)),
+             "(x_G = M_pitch/G forward)", "N.m", **within(MOMENT), nominal=_NOMINAL_PITCH_MOMENT),
     Variable("tau_drive", INPUT, "Drive torque on the sprocket (torque-driven mode)", "N.m",
              **within(TORQUE)),
     Variable("v_belt_cmd", INPUT, "Prescribed belt speed (velocity-driven mode)", "m/s",
@@ -113,18 +137,17 @@ VARIABLES = (
     Variable("F_T", OUTPUT, "Transverse ground force on the track at C, left positive", "N",
              depends_on=_LOAD_AND_MOTION),
     Variable("M_z", OUTPUT, "Yaw moment of the ground forces about C", "N.m", depends_on=_LOAD_AND_MOTION),
-    Variable("x_G", OUTPUT, "Where the normal load acts, forward of C", "m", depends_on=_LOAD_AND_MOTION),
-    Variable("C_G", OUTPUT, "Non-dimensional load centre 1 - 2 x_G/L (1: centred)", "1",
-             depends_on=_LOAD_AND_MOTION),
+    Variable("x_G", OUTPUT, "Where the normal load acts, forward of C", "m", depends_on=_LOAD),
+    Variable("C_G", OUTPUT, "Non-dimensional load centre 1 - 2 x_G/L (1: centred)", "1", depends_on=_LOAD),
     Variable("omega_drive", OUTPUT, "Sprocket angular speed", "rad/s", depends_on=_LOAD_AND_MOTION),
     Variable("v_belt", OUTPUT, "Belt (pad) speed relative to the track assembly, forward driving "
              "positive", "m/s", depends_on=_LOAD_AND_MOTION),
     Variable("tau_reaction", OUTPUT, "Ground reaction torque on the sprocket, F_L D_drive/2", "N.m",
              depends_on=_LOAD_AND_MOTION),
     Variable("e_x", OUTPUT, "Spin pole along the track (eq. 3.5; +-1e6 m when omega_z = 0)", "m",
-             depends_on=_MOTION),
+             depends_on=_YAW),
     Variable("e_y", OUTPUT, "Spin pole across the track (eq. 3.6; +-1e6 m when omega_z = 0)", "m",
-             depends_on=_MOTION),
+             depends_on=_LOAD_AND_MOTION),
 ) + tuple(
     Variable(f"d{force}_d{velocity}", OUTPUT, f"Derivative of {force} with respect to {velocity} over one "
              "step, belt response included (docs/coupling.md)", unit, depends_on=_LOAD_AND_MOTION)
@@ -132,7 +155,7 @@ VARIABLES = (
 ) + (
     Variable("domega_drive_dtau_drive", OUTPUT, "Response of the sprocket speed at the end of a step to "
              "the drive torque (0 velocity-driven; docs/coupling.md)", "rad/(N.m.s)",
-             depends_on=_LOAD_AND_MOTION),
+             depends_on=_TORQUE_DRIVEN),
 ) + tuple(
     Variable(f"G_wheel[{q}]", OUTPUT, f"Normal load under road wheel {q} (1: front); 0 beyond n", "N",
              depends_on=_LOAD_AND_MOTION)
@@ -223,6 +246,27 @@ class TrackModuleSlave(FmuSlave):
         return (r.F_L, r.F_T, r.M_z, r.x_G, r.C_G, v_belt / self.radius, v_belt,
                 r.F_L * self.radius, r.e_x, r.e_y) + tuple(derivatives) + (
                 sprocket_admittance,) + wheel_loads + (r.n_contact,)
+
+    def analytic_derivatives(self):
+        """Forces, sprocket and belt speed, reaction torque and wheel loads (:mod:`track_fmu.partials`).
+
+        The others (x_G, C_G, e_x, e_y, the step derivatives and
+        domega_drive_dtau_drive) are central differences.
+        """
+        current, s, p = self.current, self.state, self.model.parameters
+        v_x, v_y, omega_z = (self.values[i] for i in self._inputs[:3])
+        loads = [current(f"G_wheel[{q}]") for q in range(1, p.n + 1)]
+        impulse = s.derivative_step / p.J_drive if self.drive_mode == DRIVE_TORQUE and s.stepped else 0.0
+        columns = input_derivatives(self.model, loads, v_x, v_y, omega_z, current("v_belt"), current("F_L"),
+                                    impulse, self.drive_mode == DRIVE_VELOCITY)
+        derivatives = {}
+        for known in KNOWNS:
+            d = columns[known]
+            derivatives.update({("F_L", known): d.F_L, ("F_T", known): d.F_T, ("M_z", known): d.M_z,
+                                ("v_belt", known): d.v_belt, ("omega_drive", known): d.v_belt / self.radius,
+                                ("tau_reaction", known): d.F_L * self.radius})
+            derivatives.update({(f"G_wheel[{q}]", known): d.wheel_loads[q - 1] for q in range(1, p.n + 1)})
+        return derivatives
 
     def advance(self, step):
         """Start a new step: the belt speed now is its start, the drive torque now is held over it."""

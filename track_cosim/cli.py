@@ -49,7 +49,7 @@ from . import metrics, report, settings, stationary
 from . import scenario as scenarios
 from cosim.master import CosimulationError, Interrupted
 from cosim.results import match_outputs
-from .usage import Parser, assignment, field_option, output_folder_problem, progress_bar, system_problem
+from .usage import Parser, assignment, field_option, output_folder_problem, progress_bar, system_file
 from .plots import plot_run
 from . import sweep as sweeps
 
@@ -158,11 +158,7 @@ def _run(args) -> int:
     if problem:
         print(f"error: {problem}", file=sys.stderr)
         return 2
-    ssp = args.ssp or _dist(args) / f"{scenario.system}.ssp"
-    if not ssp.is_file():
-        print(f"error: no system file {ssp}; build it with 'track-cosim build --dest DIR'", file=sys.stderr)
-        return 2
-    problem = system_problem(ssp)
+    ssp, problem = system_file(args.ssp, args.dist, scenario.system)
     if problem:
         print(f"error: {problem}", file=sys.stderr)
         return 2

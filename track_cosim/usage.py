@@ -61,6 +61,22 @@ def output_folder_problem(out: Path, option: str = "--out") -> str | None:
     return None
 
 
+def system_file(ssp: Path | None, dist: Path | None, system: str) -> tuple[Path, str | None]:
+    """The SSP file a command runs, and why it cannot be used (or None).
+
+    ``ssp`` (``--ssp``) if given, else ``<dist>/<system>.ssp``, where ``dist``
+    is ``--dist`` or, not given, ./dist if built, else the per-user build
+    (:func:`track_cosim.building.default_dist`).
+    """
+    if ssp is None:
+        from .building import default_dist
+
+        ssp = (dist if dist is not None else default_dist()) / f"{system}.ssp"
+    if not ssp.is_file():
+        return ssp, f"no system file {ssp}; build it with 'track-cosim build --dest DIR'"
+    return ssp, system_problem(ssp)
+
+
 def system_problem(ssp: Path) -> str | None:
     """Why ``ssp`` is no readable SSP system file, or None."""
     from cosim.ssp import read_system

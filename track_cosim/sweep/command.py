@@ -22,7 +22,7 @@ from pathlib import Path
 
 from .. import settings
 from ..scenario import load
-from ..usage import Parser, assignment, field_option, system_problem
+from ..usage import Parser, assignment, field_option, system_file
 from .grid import Axis, parse_axis
 from .point import POLICIES
 from .runner import run_sweep
@@ -88,15 +88,7 @@ def command(args) -> int:
     if chosen is None:
         print("error: a scenario is needed (track-cosim list)", file=sys.stderr)
         return 2
-    if args.ssp is None and args.dist is None:
-        from ..building import default_dist
-
-        args.dist = default_dist()
-    ssp = args.ssp or args.dist / f"{getattr(chosen, 'system', 'TrackedVehicle')}.ssp"
-    if not ssp.is_file():
-        print(f"error: no system file {ssp}; build it with 'track-cosim build --dest DIR'", file=sys.stderr)
-        return 2
-    problem = system_problem(ssp)
+    ssp, problem = system_file(args.ssp, args.dist, chosen.system)
     if problem:
         print(f"error: {problem}", file=sys.stderr)
         return 2

@@ -11,12 +11,14 @@ import pytest
 from fmpy.validation import validate_fmu
 
 from cosim.host import FMICallException
-from vehicle_fmus.cletrac import CletracParameters, Inputs, advance, coupled_torques, speeds, start
+from vehicle_fmus.cletrac import CletracParameters, Inputs, advance, coupling, speeds, start
 from vehicle_fmus.cletrac_fmu import INPUT_NAMES
 
 ERROR = 3
-OUTPUTS = ("tau_drive_left", "tau_drive_right", "omega_carrier", "omega_brake_left", "omega_brake_right",
-           "omega_shaft_left", "omega_shaft_right", "M_brake_torque_left", "M_brake_torque_right")
+COUPLING = ("tau_drive_left", "tau_drive_right", "dtau_drive_domega_drive_left", "dtau_drive_domega_drive_right",
+            "omega_drive_expected_left", "omega_drive_expected_right")
+OUTPUTS = COUPLING + ("omega_carrier", "omega_brake_left", "omega_brake_right", "omega_shaft_left",
+                      "omega_shaft_right", "M_brake_torque_left", "M_brake_torque_right")
 P = CletracParameters()
 HALF_WEIGHT = 12000.0 * 9.81 / 2.0
 
@@ -46,15 +48,17 @@ def test_model_description_declares_units_minima_and_dependencies(built_fmus):
     index = {v.get("name"): i + 1 for i, v in enumerate(variables)}
     real = {v.get("name"): v.find("Real").attrib for v in variables}
     assert {name: real[name]["unit"] for name in ("tau_drive_left", "omega_carrier", "J_c", "K_shaft",
-                                                   "domega_drive_dtau_drive_left")} == {
+                                                   "domega_drive_dtau_drive_left", "dtau_drive_domega_drive_left",
+                                                   "omega_drive_expected_right")} == {
         "tau_drive_left": "N.m", "omega_carrier": "rad/s", "J_c": "kg.m2", "K_shaft": "N.m/rad",
-        "domega_drive_dtau_drive_left": "rad/(N.m.s)"}
+        "domega_drive_dtau_drive_left": "rad/(N.m.s)", "dtau_drive_domega_drive_left": "N.m.s/rad",
+        "omega_drive_expected_right": "rad/s"}
     assert all(real[name]["min"] == "0.0" for name in ("M_brake_left", "M_brake_right",
                                                         "domega_drive_dtau_drive_left", "c_shaft"))
     outputs = {int(u.get("index")): set(map(int, u.get("dependencies").split()))
                for u in root.find("ModelStructure/Outputs")}
-    assert outputs[index["tau_drive_left"]] == outputs[index["tau_drive_right"]] == {
-        index[name] for name in INPUT_NAMES}
+    for name in COUPLING:
+        assert outputs[index[name]] == {index[name] for name in INPUT_NAMES}, name
     assert outputs[index["M_brake_torque_left"]] == {index["M_brake_left"]}
     assert outputs[index["omega_carrier"]] == outputs[index["omega_shaft_right"]] == set()
     assert sorted(outputs) == sorted(index[name] for name in OUTPUTS)
@@ -62,7 +66,7 @@ def test_model_description_declares_units_minima_and_dependencies(built_fmus):
 
 def library_outputs(drive_line, u):
     s = speeds(P.U_p, drive_line.omega_c, drive_line.delta)
-    return [*coupled_torques(P, drive_line, u), drive_line.omega_c, *s,
+    return [*coupling(P, drive_line, u), drive_line.omega_c, *s,
             u.M_brake_left * s.omega_brake_left / max(abs(s.omega_brake_left), P.omega_brake_s),
             u.M_brake_right * s.omega_brake_right / max(abs(s.omega_brake_right), P.omega_brake_s)]
 
@@ -117,7 +121,8 @@ def test_start_is_straight_running_at_the_carrier_start_speed(instances):
     transmission = instances(omega_carrier_start=4.0 * 4.0 / 0.3)  # 4 m/s: u0 U_t / r
     transmission.initialize()
     transmission.set(omega_drive_left=4.0 / 0.3, omega_drive_right=4.0 / 0.3)
-    tau_left, tau_right, *speeds_now = transmission.get(*OUTPUTS[:7])
+    tau_left, tau_right, *speeds_now = transmission.get("tau_drive_left", "tau_drive_right",
+                                                        *OUTPUTS[len(COUPLING):len(COUPLING) + 5])
     assert speeds_now == [pytest.approx(4.0 * 4.0 / 0.3, rel=1e-15)] * 5
     assert abs(tau_left) < 1e-9 and abs(tau_right) < 1e-9
 

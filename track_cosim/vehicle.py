@@ -8,7 +8,8 @@ an input; ``TrackedVehicleWithDriver`` adds a Driver FMU that holds the
 forward speed with it (docs/model.md section 8).  The signals follow docs/model.md section 1 and docs/coupling.md: the
 chassis gives each track its velocities and normal load, each track returns its
 ground forces with their step derivatives, and the transmission and the
-tracks exchange sprocket torque and speed.
+tracks exchange sprocket speed and torque, each with its step response (the
+track's admittance, the shaft's impedance and the speed it expects).
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ _TRACK_TO_CHASSIS = ("F_L", "F_T", "M_z") + tuple(
     f"d{force}_d{velocity}" for force in ("F_L", "F_T", "M_z") for velocity in ("v_x", "v_y", "omega_z")
 )
 _TRACK_TO_TRANSMISSION = ("omega_drive", "domega_drive_dtau_drive")
+_TRANSMISSION_TO_TRACK = ("tau_drive", "dtau_drive_domega_drive", "omega_drive_expected")
 
 
 def connections() -> list[Connection]:
@@ -45,7 +47,7 @@ def connections() -> list[Connection]:
         wires += [Connection("chassis", f"{name}_{side}", track, name) for name in _CHASSIS_TO_TRACK]
         wires += [Connection(track, name, "chassis", f"{name}_{side}") for name in _TRACK_TO_CHASSIS]
         wires += [Connection(track, name, "transmission", f"{name}_{side}") for name in _TRACK_TO_TRANSMISSION]
-        wires.append(Connection("transmission", f"tau_drive_{side}", track, "tau_drive"))
+        wires += [Connection("transmission", f"{name}_{side}", track, name) for name in _TRANSMISSION_TO_TRACK]
     return wires
 
 

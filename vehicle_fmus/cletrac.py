@@ -70,7 +70,7 @@ Drive shafts: a torsional spring-damper per side between the output shaft
 and likewise on the right with ``omega_4``.  :func:`step` integrates the four
 states ``omega_c, delta, theta_L, theta_R`` over one step by backward Euler.
 
-Coupling to the track FMUs (docs/coupling.md; :func:`coupled_torques`,
+Coupling to the track FMUs (docs/coupling.md; :func:`coupling`,
 :func:`advance`).  Over a communication step the track holds the torque it
 read at the communication point, and its sprocket speed at the step end
 responds to that torque with ``g = domega_drive_dtau_drive``.  So that the
@@ -89,6 +89,13 @@ implicitly) is unstable above about 0.03 s against a free 50 kg m^2 sprocket,
 and at 0.1 s even against a sprocket damped by 1e4 N m s/rad of sliding
 ground contact; this scheme is stable at every step (tests/test_cletrac.py).
 A stationary state stays exact for every step: the increments vanish.
+
+With the torque the transmission hands over the impedance ``Z`` of each
+shaft (:func:`step`) and the sprocket end speed ``omega_expected`` its solve
+assumed, so that the track can apply ``tau + Z (omega - omega_expected)`` at
+the end speed it finds itself: the shaft is then implicit on the track side
+even when the sprocket speed the transmission solved with is one step old (a
+Jacobi master, docs/coupling.md).
 """
 
 from __future__ import annotations
@@ -264,11 +271,17 @@ class Sprocket(NamedTuple):
 
 
 class StepResult(NamedTuple):
-    """The states at the end of a step and the drive-shaft torques there."""
+    """The states at the end of a step, the drive-shaft torques there and how they respond to the sprockets."""
 
     state: TransmissionState
     tau_left: float
     tau_right: float
+    impedance_left: float
+    """d(tau_left)/d(omega_d1) <= 0 with the left sprocket's end speed prescribed [N m s/rad] (:func:`step`)."""
+    impedance_right: float
+    omega_expected_left: float
+    """The left sprocket's end speed the step assumed, ``omega_d0 + g (tau_left - tau_ref)`` [rad/s]."""
+    omega_expected_right: float
 
 
 _PIECES = tuple((left, right) for left in (-1, 0, 1) for right in (-1, 0, 1))
@@ -326,6 +339,23 @@ def step(p: CletracParameters, state: TransmissionState, M_engine: float, brake_
     If round-off puts every candidate a hair outside its piece (a root on a
     piece boundary), the least outside one is taken.
 
+    The step also gives each shaft's impedance ``Z = d(tau_1)/d(omega_d1)``,
+    the slope of its end torque against its sprocket's end speed when that
+    speed is prescribed instead of modelled (the other sprocket modelled as
+    before), on the brake pieces of the solution: ``tau_1`` falls by ``E``
+    per unit of ``omega_d1`` directly and rises again as the output shaft
+    follows.  With ``u = (1, U_p)`` (left; ``(1, -U_p)`` right), the
+    equations' matrix ``B`` without this shaft and ``beta = u^T B^-1 u`` (the
+    transmission's admittance at the shaft)::
+
+        Z = -E / (1 + E beta / U_t^2),    -E <= Z < 0
+
+    the shaft's ``E`` in series with the transmission (docs/coupling.md).  On
+    the same pieces ``tau_1`` is linear in ``omega_d1``, so
+    ``tau_1 + Z (omega - omega_expected)`` is the step's end torque for any
+    end speed ``omega`` of the sprocket, ``omega_expected = omega_d0 + g (tau_1 - tau_ref)``
+    the one the step assumed.
+
     A stationary state (all speeds constant, ``omega_d`` equal to the
     sprocket-side shaft speed, ``tau_ref`` equal to the shaft torque) is a
     fixed point for every ``h``: the increments vanish and the equations are
@@ -342,12 +372,13 @@ def step(p: CletracParameters, state: TransmissionState, M_engine: float, brake_
     system = _BrakedSystem(
         U_p, omega_s, omega_c0, delta0, brake_left, brake_right, now[0], now[1],
         (tau_left0 + tau_right0) / U_t - p.U_m * M_engine, U_p * (tau_left0 - tau_right0) / U_t,
-        p.J_c / h + (q_left + q_right) / U_t, U_p * (q_left - q_right) / U_t,
-        p.J_b / h + U_p * U_p * (q_left + q_right) / U_t)
+        U_t, p.J_c / h, p.J_b / h, q_left, q_right)
 
     tried: dict[tuple[int, int], tuple[float, tuple[float, float]]] = {}
     pieces: tuple[int, int] | None = system.pieces_of((0.0, 0.0))
+    solved = (0, 0)
     while pieces is not None:
+        solved = pieces
         increments = system.solve(pieces)
         outside = system.violation(pieces, increments)
         if outside == 0.0:
@@ -357,17 +388,24 @@ def step(p: CletracParameters, state: TransmissionState, M_engine: float, brake_
         if pieces in tried:
             pieces = next((other for other in _PIECES if other not in tried), None)
     else:
-        increments = min(tried.values())[1]
+        solved = min(tried, key=tried.__getitem__)
+        increments = tried[solved][1]
 
     d_omega_c, d_delta = increments
     omega_c1, delta1 = omega_c0 + d_omega_c, delta0 + d_delta
     tau_left1 = tau_left0 + q_left * (d_omega_c + U_p * d_delta)
     tau_right1 = tau_right0 + q_right * (d_omega_c - U_p * d_delta)
+    expected_left = _sprocket_end_speed(left, tau_left1)
+    expected_right = _sprocket_end_speed(right, tau_right1)
     end = _speeds(U_p, omega_c1, delta1)
+    conductance = E / (U_t * U_t)  # E/U_t^2: the shaft's slope d(Q)/d(omega_shaft) with its sprocket prescribed
     return StepResult(
-        TransmissionState(omega_c1, delta1, _twist(h, U_t, twist_left0, end[2], tau_left1, left),
-                          _twist(h, U_t, twist_right0, end[3], tau_right1, right)),
-        tau_left1, tau_right1)
+        TransmissionState(omega_c1, delta1, twist_left0 + h * (end[2] / U_t - expected_left),
+                          twist_right0 + h * (end[3] / U_t - expected_right)),
+        tau_left1, tau_right1,
+        -E / (1.0 + conductance * system.admittance(solved, 1.0, 0.0, system.q_right)),
+        -E / (1.0 + conductance * system.admittance(solved, -1.0, system.q_left, 0.0)),
+        expected_left, expected_right)
 
 
 def _shaft_end_torque(K_shaft: float, U_t: float, E: float, twist0: float, omega_shaft: float,
@@ -379,28 +417,40 @@ def _shaft_end_torque(K_shaft: float, U_t: float, E: float, twist0: float, omega
     return tau, E / (U_t * D)
 
 
-def _twist(h: float, U_t: float, twist0: float, omega_shaft: float, tau: float, sprocket: Sprocket) -> float:
-    """A drive shaft's twist at the step end, with the sprocket's speed there (step)."""
-    omega_drive = sprocket.omega + sprocket.admittance * (tau - sprocket.reference_torque)
-    return twist0 + h * (omega_shaft / U_t - omega_drive)
+def _sprocket_end_speed(sprocket: Sprocket, tau: float) -> float:
+    """The sprocket's speed at the step end under the shaft torque ``tau``, as :func:`step` models it."""
+    return sprocket.omega + sprocket.admittance * (tau - sprocket.reference_torque)
 
 
 class _BrakedSystem:
     """The two equations of :func:`step` in the increments ``(d omega_c, d delta)``, one piece at a time.
 
     Without the brakes they are linear: residuals ``shafts_c, shafts_delta``
-    at zero increments and slopes ``base_cc, base_cd, base_dd``; each brake
-    adds its law ``m + n omega`` on the piece its drum is in.
+    at zero increments; slopes from the inertias ``J_c/h, J_b/h`` and from
+    each shaft's ``q/U_t`` (``q = d(tau_1)/d(omega_shaft1)``), along
+    ``(1, U_p)`` (left) and ``(1, -U_p)`` (right); each brake adds its law
+    ``m + n omega`` on the piece its drum is in.
     """
 
     def __init__(self, U_p: float, omega_s: float, omega_c0: float, delta0: float, brake_left: float,
                  brake_right: float, drum_left0: float, drum_right0: float, shafts_c: float,
-                 shafts_delta: float, base_cc: float, base_cd: float, base_dd: float):
+                 shafts_delta: float, U_t: float, inertia_c: float, inertia_delta: float, q_left: float,
+                 q_right: float):
         self.U_p, self.omega_s, self.omega_c0, self.delta0 = U_p, omega_s, omega_c0, delta0
         self.brake_left, self.brake_right = brake_left, brake_right
         self.drum_left0, self.drum_right0 = drum_left0, drum_right0
         self.shafts_c, self.shafts_delta = shafts_c, shafts_delta
-        self.base_cc, self.base_cd, self.base_dd = base_cc, base_cd, base_dd
+        self.U_t, self.inertia_c, self.inertia_delta = U_t, inertia_c, inertia_delta
+        self.q_left, self.q_right = q_left, q_right
+
+    def matrix(self, pieces: tuple[int, int], q_left: float, q_right: float) -> tuple[float, float, float]:
+        """``(a_cc, a_cd, a_dd)`` of the equations on ``pieces`` with the shaft slopes ``q_left, q_right``."""
+        n_left = _brake_piece(self.brake_left, self.omega_s, pieces[0])[1]
+        n_right = _brake_piece(self.brake_right, self.omega_s, pieces[1])[1]
+        U_p, U_t = self.U_p, self.U_t
+        return (self.inertia_c + (q_left + q_right) / U_t - n_left - n_right,
+                U_p * (q_left - q_right) / U_t - n_left + n_right,
+                self.inertia_delta + U_p * U_p * (q_left + q_right) / U_t - n_left - n_right)
 
     def solve(self, pieces: tuple[int, int]) -> tuple[float, float]:
         """Increments (d omega_c, d delta) that solve the equations on the given brake pieces."""
@@ -410,11 +460,15 @@ class _BrakedSystem:
         brake_r = m_right + n_right * self.drum_right0
         r_c = self.shafts_c - brake_l - brake_r
         r_d = self.shafts_delta - brake_l + brake_r
-        a_cc = self.base_cc - n_left - n_right
-        a_cd = self.base_cd - n_left + n_right
-        a_dd = self.base_dd - n_left - n_right
+        a_cc, a_cd, a_dd = self.matrix(pieces, self.q_left, self.q_right)
         det = a_cc * a_dd - a_cd * a_cd
         return (a_cd * r_d - a_dd * r_c) / det, (a_cd * r_c - a_cc * r_d) / det
+
+    def admittance(self, pieces: tuple[int, int], sign: float, q_left: float, q_right: float) -> float:
+        """``u^T A^-1 u`` for ``u = (1, sign U_p)`` and the matrix of ``pieces`` with these shaft slopes."""
+        a_cc, a_cd, a_dd = self.matrix(pieces, q_left, q_right)
+        u = sign * self.U_p
+        return (a_dd - 2.0 * u * a_cd + u * u * a_cc) / (a_cc * a_dd - a_cd * a_cd)
 
     def pieces_of(self, increments: tuple[float, float]) -> tuple[int, int]:
         """The brake pieces the drums are in after ``increments``."""
@@ -482,18 +536,42 @@ def coupled_step(p: CletracParameters, s: DriveLine, u: Inputs) -> StepResult | 
     return _step(p, s, u, s.last_step) if s.last_step > 0.0 else None
 
 
-def coupled_torques(p: CletracParameters, s: DriveLine, u: Inputs,
-                    solved: StepResult | None = None) -> tuple[float, float]:
-    """The torques ``(tau_L, tau_R)`` the sprockets hold over the coming step (module docstring).
+class Coupling(NamedTuple):
+    """What the transmission hands the tracks for the coming step (module docstring)."""
+
+    tau_left: float
+    """Torque on the left sprocket at the end of the coming step [N m]."""
+    tau_right: float
+    impedance_left: float
+    """Its slope against the left sprocket's end speed, ``Z <= 0`` [N m s/rad]; 0 before the first step."""
+    impedance_right: float
+    omega_expected_left: float
+    """The left sprocket's end speed that ``tau_left`` is for [rad/s]."""
+    omega_expected_right: float
+
+
+def coupling(p: CletracParameters, s: DriveLine, u: Inputs, solved: StepResult | None = None) -> Coupling:
+    """The torques, impedances and expected speeds of the coming step (module docstring).
 
     ``solved`` is :func:`coupled_step` for the same ``p, s, u`` if already made.
+    Before the first step: the spring-damper torques of the start state, held
+    (``Z = 0``), for the sprocket speeds set now.
     """
     result = solved if solved is not None else coupled_step(p, s, u)
     if result is not None:
-        return result.tau_left, result.tau_right
+        return Coupling(result.tau_left, result.tau_right, result.impedance_left, result.impedance_right,
+                        result.omega_expected_left, result.omega_expected_right)
     now = _speeds(p.U_p, s.omega_c, s.delta)
-    return (shaft_torque(p, s.twist_left, now[2], u.omega_drive_left),
-            shaft_torque(p, s.twist_right, now[3], u.omega_drive_right))
+    return Coupling(shaft_torque(p, s.twist_left, now[2], u.omega_drive_left),
+                    shaft_torque(p, s.twist_right, now[3], u.omega_drive_right), 0.0, 0.0,
+                    u.omega_drive_left, u.omega_drive_right)
+
+
+def coupled_torques(p: CletracParameters, s: DriveLine, u: Inputs,
+                    solved: StepResult | None = None) -> tuple[float, float]:
+    """The torques ``(tau_L, tau_R)`` the sprockets hold over the coming step (:func:`coupling`)."""
+    handed = coupling(p, s, u, solved)
+    return handed.tau_left, handed.tau_right
 
 
 def advance(p: CletracParameters, s: DriveLine, u: Inputs, h: float,

@@ -20,11 +20,19 @@ the communication point with the inputs just set and the size of the last
 doStep, so that the torque the track holds over the step is the one the
 transmission's implicit step uses; before the first doStep it is the
 spring-damper torque of the start state.  This makes the spring-sprocket loop
-stable at every step, and it means that ``tau_drive_*`` depends directly on
-every input: a master must set all of them (``domega_drive_dtau_drive_*``,
-``M_engine`` and the brakes too) before reading it, as the declared
-dependencies tell a sorting master.  At a change of the step size the output
-was computed for the previous size (first order, like the coupling itself).
+stable at every step in a master that sets the sprocket speeds before it
+reads the torque.  With the torque come the shaft's impedance
+``dtau_drive_domega_drive_*`` (``Z <= 0``, the slope of that torque against
+the sprocket's end speed) and the sprocket speed it is for,
+``omega_drive_expected_*``: a track that applies ``tau + Z (omega - omega_expected)``
+at its own end speed has the shaft implicit whatever the master's order,
+which keeps masters that read every output before they set any input
+(Jacobi) stable too (docs/coupling.md; before the first doStep ``Z = 0``).
+All three depend directly on every input: a master must set all of them
+(``domega_drive_dtau_drive_*``, ``M_engine`` and the brakes too) before
+reading them, as the declared dependencies tell a sorting master.  At a
+change of the step size they were computed for the previous size (first
+order, like the coupling itself).
 
 Signs: ``tau_drive_*`` is the torque on the sprocket, positive driving
 forward; ``M_brake_torque_*`` is the brake torque acting, the report's
@@ -48,8 +56,7 @@ from fmu_kit.slave import FmuSlave
 from fmu_kit.variables import INPUT, OUTPUT, PARAMETER, Variable, within
 from pythonfmu import DefaultExperiment
 
-from .cletrac import (CletracParameters, DriveLine, Inputs, advance, brake_torque, coupled_step, coupled_torques,
-                      speeds, start)
+from .cletrac import CletracParameters, DriveLine, Inputs, advance, brake_torque, coupled_step, coupling, speeds, start
 
 _defaults = CletracParameters()
 
@@ -105,6 +112,16 @@ VARIABLES = (
              "value at the step end, backward Euler)", "N.m", depends_on=INPUT_NAMES),
     Variable("tau_drive_right", OUTPUT, "Drive-shaft torque on the right sprocket over the coming step (its "
              "value at the step end, backward Euler)", "N.m", depends_on=INPUT_NAMES),
+) + tuple(
+    Variable(f"dtau_drive_domega_drive_{side}", OUTPUT, f"Impedance of the {side} drive shaft over the coming "
+             f"step: slope of tau_drive_{side} against the {side} sprocket's end speed (<= 0)", "N.m.s/rad",
+             depends_on=INPUT_NAMES)
+    for side in ("left", "right")
+) + tuple(
+    Variable(f"omega_drive_expected_{side}", OUTPUT, f"The {side} sprocket's end speed for which "
+             f"tau_drive_{side} holds", "rad/s", depends_on=INPUT_NAMES)
+    for side in ("left", "right")
+) + (
     Variable("omega_carrier", OUTPUT, "Carrier speed omega_c", "rad/s"),
     Variable("omega_brake_left", OUTPUT, "Left brake drum speed omega_5", "rad/s"),
     Variable("omega_brake_right", OUTPUT, "Right brake drum speed omega_6", "rad/s"),
@@ -155,8 +172,8 @@ class CletracTransmissionSlave(FmuSlave):
         now = speeds(p.U_p, s.omega_c, s.delta)
         solved = coupled_step(p, s, u)
         self._solved = (s, u, solved)
-        tau_left, tau_right = coupled_torques(p, s, u, solved)
-        return (tau_left, tau_right, s.omega_c, now.omega_brake_left, now.omega_brake_right,
+        handed = coupling(p, s, u, solved)
+        return (*handed, s.omega_c, now.omega_brake_left, now.omega_brake_right,
                 now.omega_shaft_left, now.omega_shaft_right,
                 -brake_torque(u.M_brake_left, now.omega_brake_left, p.omega_brake_s),
                 -brake_torque(u.M_brake_right, now.omega_brake_right, p.omega_brake_s))

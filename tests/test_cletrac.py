@@ -8,7 +8,8 @@ import random
 import numpy as np
 import pytest
 
-from vehicle_fmus.cletrac import (CletracParameters, Inputs, Sprocket, TransmissionState, advance,
+from track_fmu.drive import drive_torque
+from vehicle_fmus.cletrac import (CletracParameters, DriveLine, Inputs, Sprocket, TransmissionState, advance,
                                   brake_torque, coupled_torques, coupling, generalized_forces, shaft_torque,
                                   speeds, start, step)
 
@@ -22,7 +23,6 @@ class Sprockets:
 
     Backward Euler with the transmission's torque held: ``J (w1 - w0)/h = tau - T - d w1``, so the
     step response is ``g = 1/(J/h + d)`` (what TrackModule outputs as domega_drive_dtau_drive).
-    With the shaft's impedance the torque is ``tau + Z (w1 - w_expected)`` instead.
     """
 
     def __init__(self, omega, load=(0.0, 0.0), damping=(0.0, 0.0), inertia=SPROCKET_INERTIA):
@@ -35,9 +35,9 @@ class Sprockets:
         return Inputs(M_engine, brake_left, brake_right, self.omega[0], self.omega[1],
                       self.admittance(h, 0), self.admittance(h, 1))
 
-    def step(self, torques, h, impedances=(0.0, 0.0), expected=(0.0, 0.0)):
-        self.omega = [(self.inertia * self.omega[i] / h + torques[i] - impedances[i] * expected[i] - self.load[i])
-                      / (self.inertia / h + self.damping[i] - impedances[i]) for i in (0, 1)]
+    def step(self, torques, h):
+        self.omega = [(self.inertia * self.omega[i] / h + torques[i] - self.load[i]) * self.admittance(h, i)
+                      for i in (0, 1)]
 
 
 def cosimulate(drive_line, sprockets, h, duration, M_engine=0.0, brake_left=0.0, brake_right=0.0,
@@ -280,11 +280,11 @@ def test_held_brake_with_sprockets_on_stiff_ground_is_stable_at_every_step(h):
     assert sprockets.omega[0] == pytest.approx(s.omega_shaft_left / P.U_t, rel=1e-4)
 
 
-# ---- the shaft's impedance: lag tolerance (docs/coupling.md) ----------------------------------------
+# ---- the torques' slopes: lag tolerance (docs/coupling.md) ----------------------------------------
 
 # Transmission states of the cases below: (state, M_engine, brake capacities); the sprockets turn at the
 # sprocket-side shaft speeds less 0.2 and 0.1 rad/s, the shafts twisted.
-IMPEDANCE_CASES = {
+SLOPE_CASES = {
     "no brake": (TransmissionState(53.0, 0.0, 0.004, 0.006), 400.0, (0.0, 0.0)),
     "left drum held": (TransmissionState(40.0, -40.0 + 0.01, 0.01, 0.02), 600.0, (4000.0, 0.0)),
     "left brake slipping": (TransmissionState(50.0, -10.0, 0.01, 0.03), 600.0, (800.0, 0.0)),
@@ -292,101 +292,116 @@ IMPEDANCE_CASES = {
 }
 
 
-def sprockets_of(state, g=(1e-4, 2e-4), references=(1500.0, 2500.0)):
+def case_sprockets(state, g=(1e-4, 2e-4), references=(1500.0, 2500.0)):
     s = speeds(P.U_p, state.omega_c, state.delta)
     return (Sprocket(s.omega_shaft_left / P.U_t - 0.2, g[0], references[0]),
             Sprocket(s.omega_shaft_right / P.U_t - 0.1, g[1], references[1]))
 
 
-def end_torques(case, left, right, h):
-    state, engine, brakes = IMPEDANCE_CASES[case]
+def case_step(case, left, right, h):
+    state, engine, brakes = SLOPE_CASES[case]
     return step(P, state, engine, *brakes, left, right, h)
 
 
 @pytest.mark.parametrize("h", [1e-3, 1e-2, 0.1])
-@pytest.mark.parametrize("case", IMPEDANCE_CASES)
-def test_the_impedance_is_the_slope_of_the_end_torque_against_a_prescribed_sprocket_speed(case, h):
-    """Z = d(tau_1)/d(omega_d1) through the step's own solve, the other sprocket modelled; -E <= Z < 0."""
-    left, right = sprockets_of(IMPEDANCE_CASES[case][0])
-    result = end_torques(case, left, right, h)
-    E = P.K_shaft * h + P.c_shaft
+@pytest.mark.parametrize("case", SLOPE_CASES)
+def test_the_slopes_are_the_derivatives_of_the_end_torques_against_the_sprocket_speeds(case, h):
+    """S_ij = d(tau_i)/d(omega_dj0) through the step's own solve: central differences, on the brake pieces."""
+    left, right = case_sprockets(SLOPE_CASES[case][0])
+    result = case_step(case, left, right, h)
     epsilon = 1e-5  # rad/s: the drums stay on their brake pieces
-    for side, Z in ((0, result.impedance_left), (1, result.impedance_right)):
-        torques = []
+    numeric = {}
+    for j, name in ((0, "left"), (1, "right")):
+        ends = []
         for sign in (1.0, -1.0):
-            prescribed = [left, right]
-            prescribed[side] = Sprocket(prescribed[side].omega + sign * epsilon, 0.0, 0.0)  # g = 0: the speed held
-            torques.append(end_torques(case, *prescribed, h)[1 + side])
-        assert Z == pytest.approx((torques[0] - torques[1]) / (2 * epsilon), rel=1e-6)
-        assert -E <= Z < 0.0
+            moved = [left, right]
+            moved[j] = moved[j]._replace(omega=moved[j].omega + sign * epsilon)
+            ends.append(case_step(case, *moved, h))
+        numeric[name] = [(a - b) / (2 * epsilon) for a, b in zip(ends[0][1:3], ends[1][1:3])]
+    assert result.dtau_left_domega_left == pytest.approx(numeric["left"][0], rel=1e-6)
+    assert result.dtau_right_domega_right == pytest.approx(numeric["right"][1], rel=1e-6)
+    assert result.dtau_cross == pytest.approx(numeric["right"][0], rel=1e-6, abs=1e-9)  # d(tau_L)/d(omega_R)
+    assert result.dtau_cross == pytest.approx(numeric["left"][1], rel=1e-6, abs=1e-9)  # d(tau_R)/d(omega_L)
+    E = P.K_shaft * h + P.c_shaft
+    for own, g in ((result.dtau_left_domega_left, left.admittance), (result.dtau_right_domega_right,
+                                                                     right.admittance)):
+        assert -E / (1.0 + E * g) <= own < 0.0  # the shaft gives way; the drive line takes back part of it
 
 
-@pytest.mark.parametrize("h", [1e-3, 1e-2, 0.1])
-@pytest.mark.parametrize("case", IMPEDANCE_CASES)
-def test_at_any_sprocket_end_speed_the_end_torque_is_tau_plus_Z_times_the_offset_from_the_expected_speed(case, h):
-    """The torque and expected speed a step hands over give its end torque for every end speed (one piece)."""
-    left, right = sprockets_of(IMPEDANCE_CASES[case][0])
-    result = end_torques(case, left, right, h)
-    assert result.omega_expected_left == pytest.approx(left.omega + left.admittance * (
-        result.tau_left - left.reference_torque), rel=1e-15)
-    for offset in (0.0, 1e-3, -2e-3):
-        prescribed = Sprocket(result.omega_expected_left + offset, 0.0, 0.0)
-        torque = end_torques(case, prescribed, right, h).tau_left
-        assert torque == pytest.approx(result.tau_left + result.impedance_left * offset, rel=1e-10, abs=1e-9)
-    # the sprocket the step modelled responds to its start speed through the line: Z / (1 - g Z)
-    epsilon, g, Z = 1e-5, left.admittance, result.impedance_left
-    up = end_torques(case, left._replace(omega=left.omega + epsilon), right, h).tau_left
-    down = end_torques(case, left._replace(omega=left.omega - epsilon), right, h).tau_left
-    assert (up - down) / (2 * epsilon) == pytest.approx(Z / (1.0 - g * Z), rel=1e-6)
-
-
-def test_before_the_first_step_the_impedance_is_zero_and_the_expected_speeds_are_the_sprockets():
+def test_before_the_first_step_the_slopes_are_those_of_the_shaft_damper():
     u = Inputs(500.0, 0.0, 0.0, 13.0, 13.5, 1e-4, 1e-4)
     handed = coupling(P, start(53.3), u)
     assert handed[:2] == coupled_torques(P, start(53.3), u)
-    assert handed[2:] == (0.0, 0.0, 13.0, 13.5)
+    assert handed[2:] == (-P.c_shaft, -P.c_shaft, 0.0, 0.0, 13.0, 13.5)
+    moved = coupling(P, start(53.3), u._replace(omega_drive_left=14.0))
+    assert moved.tau_left - handed.tau_left == pytest.approx(-P.c_shaft, rel=1e-12)
 
 
-def exchange(drive_line, sprockets, h, duration, jacobi, impedance, M_engine, brake_left):
-    """The transmission and two sprockets coupled through ``coupling``; returns the last handed values.
+@pytest.mark.parametrize("case", SLOPE_CASES)
+def test_taken_again_at_other_sprocket_speeds_the_torques_are_those_the_transmission_would_hand_over(case):
+    """drive_torque with the handed slopes gives coupling's torques at the new speeds (the step is linear in
+    them on its brake pieces; the admittances held)."""
+    state, engine, brakes = SLOPE_CASES[case]
+    left, right = case_sprockets(state)
+    h = 0.05
+    line = DriveLine(*state, left.reference_torque, right.reference_torque, h)
+    seen = Inputs(engine, *brakes, left.omega, right.omega, left.admittance, right.admittance)
+    handed = coupling(P, line, seen)
+    now = seen._replace(omega_drive_left=left.omega + 2e-4, omega_drive_right=right.omega - 3e-4)
+    expected = coupling(P, line, now)
+    for tau, slope, slope_other, omega, ref, other, other_ref, exact in (
+            (handed.tau_left, handed.dtau_left_domega_left, handed.dtau_left_domega_right, now.omega_drive_left,
+             handed.omega_left, now.omega_drive_right, handed.omega_right, expected.tau_left),
+            (handed.tau_right, handed.dtau_right_domega_right, handed.dtau_right_domega_left, now.omega_drive_right,
+             handed.omega_right, now.omega_drive_left, handed.omega_left, expected.tau_right)):
+        assert drive_torque(tau, slope, slope_other, omega, ref, other, other_ref) == pytest.approx(exact, rel=1e-9)
+        assert tau != pytest.approx(exact, rel=1e-9)  # the speeds matter
+
+
+def exchange(drive_line, sprockets, h, duration, jacobi, slopes, M_engine, brake_left):
+    """The transmission and two sprockets coupled through ``coupling``; returns the last torques the sprockets held.
 
     Gauss-Seidel: the transmission's outputs are made with the sprocket speeds of this communication
     point.  Jacobi: with those of the last point (every output read before any input is set), while its
-    own step runs with those of this point.  ``impedance``: the sprockets apply ``tau + Z (w - w_e)``.
+    own step runs with those of this point.  Each sprocket holds ``drive_torque`` of the handed torque with
+    the ``slopes`` (own, other) it applies, at its speeds of the step's start.
     """
     seen = sprockets.inputs(M_engine, brake_left, 0.0, h)
+    own, other = slopes
     for _ in range(round(duration / h)):
         now = sprockets.inputs(M_engine, brake_left, 0.0, h)
         handed = coupling(P, drive_line, seen if jacobi else now)
         drive_line = advance(P, drive_line, now, h)
+        w, w_seen = sprockets.omega, (handed.omega_left, handed.omega_right)
+        held = [drive_torque(tau, s_own if own else 0.0, s_other if other else 0.0, w[i], w_seen[i], w[1 - i],
+                             w_seen[1 - i])
+                for i, (tau, s_own, s_other) in enumerate(
+                    ((handed.tau_left, handed.dtau_left_domega_left, handed.dtau_left_domega_right),
+                     (handed.tau_right, handed.dtau_right_domega_right, handed.dtau_right_domega_left)))]
         seen = now
-        sprockets.step(handed[:2], h, handed[2:4] if impedance else (0.0, 0.0), handed[4:])
-    return drive_line, handed
+        sprockets.step(held, h)
+    return drive_line, held
 
 
 @pytest.mark.parametrize("h", [0.02, 0.05, 0.1])
-def test_in_a_jacobi_exchange_the_impedance_keeps_a_held_brake_turn_stable_and_exact(h):
-    """Sprockets damped by 2000 N m s/rad, the left drum held: the exchanges settle on one stationary state.
+def test_in_a_jacobi_exchange_the_slopes_keep_a_held_brake_turn_stable_and_exact(h):
+    """Sprockets damped by 2000 N m s/rad, the left drum held: with both slopes Jacobi settles where Gauss-Seidel does.
 
-    With the sprocket speeds one step old the held torque lags the shaft; applying ``Z`` on the sprocket
-    side makes the shaft implicit there again.  Without it the Jacobi exchange leaves the stationary
-    state (torques beyond 1e4 N m or divergence) at every one of these steps.
+    Gauss-Seidel: the slopes change nothing, bit for bit (the speeds are those the torques were made for).
+    Jacobi, the sprocket speeds one step old: with the torques held as handed over the exchange leaves the
+    stationary state at every one of these steps (torques beyond 1e4 N m, or divergence).
     """
-    def run(jacobi, impedance):
+    def run(jacobi, slopes):
         sprockets = Sprockets([40.0 / P.U_t] * 2, damping=(2000.0, 2000.0))
         with np.errstate(all="ignore"):
-            return exchange(start(40.0), sprockets, h, 20.0, jacobi, impedance, 600.0, 3000.0), sprockets
+            end, held = exchange(start(40.0), sprockets, h, 20.0, jacobi, slopes, 600.0, 3000.0)
+        return end, held, sprockets.omega
 
-    (settled, handed), sprockets = run(jacobi=False, impedance=False)
-    s = speeds(P.U_p, settled.omega_c, settled.delta)
+    settled = run(jacobi=False, slopes=(False, False))
+    s = speeds(P.U_p, settled[0].omega_c, settled[0].delta)
     assert abs(s.omega_brake_left) < P.omega_brake_s  # held
-    for impedance in (False, True):  # Gauss-Seidel: the same stationary state with or without Z
-        (other, other_handed), other_sprockets = run(jacobi=False, impedance=impedance)
-        assert other_sprockets.omega == pytest.approx(sprockets.omega, rel=1e-9)
-        assert other_handed[:2] == pytest.approx(handed[:2], rel=1e-9)
-    (lagged, lagged_handed), lagged_sprockets = run(jacobi=True, impedance=True)
-    assert lagged_sprockets.omega == pytest.approx(sprockets.omega, rel=1e-9)
-    assert lagged_handed[:2] == pytest.approx(handed[:2], rel=1e-9)
-    assert lagged_handed[4:] == pytest.approx(tuple(sprockets.omega), rel=1e-9)  # no correction left
-    (_, unprotected), unprotected_sprockets = run(jacobi=True, impedance=False)
-    assert not np.all(np.abs(unprotected[:2]) < 1e4)
+    assert run(jacobi=False, slopes=(True, True)) == settled
+    _, held, omega = run(jacobi=True, slopes=(True, True))
+    assert omega == pytest.approx(settled[2], rel=1e-9) and held == pytest.approx(settled[1], rel=1e-9)
+    _, unprotected, _ = run(jacobi=True, slopes=(False, False))
+    assert not np.all(np.abs(unprotected) < 1e4)

@@ -16,7 +16,8 @@ from vehicle_fmus.cletrac_fmu import INPUT_NAMES
 
 ERROR = 3
 COUPLING = ("tau_drive_left", "tau_drive_right", "dtau_drive_domega_drive_left", "dtau_drive_domega_drive_right",
-            "omega_drive_expected_left", "omega_drive_expected_right")
+            "dtau_drive_domega_other_left", "dtau_drive_domega_other_right", "omega_drive_ref_left",
+            "omega_drive_ref_right")
 OUTPUTS = COUPLING + ("omega_carrier", "omega_brake_left", "omega_brake_right", "omega_shaft_left",
                       "omega_shaft_right", "M_brake_torque_left", "M_brake_torque_right")
 P = CletracParameters()
@@ -49,16 +50,18 @@ def test_model_description_declares_units_minima_and_dependencies(built_fmus):
     real = {v.get("name"): v.find("Real").attrib for v in variables}
     assert {name: real[name]["unit"] for name in ("tau_drive_left", "omega_carrier", "J_c", "K_shaft",
                                                    "domega_drive_dtau_drive_left", "dtau_drive_domega_drive_left",
-                                                   "omega_drive_expected_right")} == {
+                                                   "dtau_drive_domega_other_right", "omega_drive_ref_right")} == {
         "tau_drive_left": "N.m", "omega_carrier": "rad/s", "J_c": "kg.m2", "K_shaft": "N.m/rad",
         "domega_drive_dtau_drive_left": "rad/(N.m.s)", "dtau_drive_domega_drive_left": "N.m.s/rad",
-        "omega_drive_expected_right": "rad/s"}
+        "dtau_drive_domega_other_right": "N.m.s/rad", "omega_drive_ref_right": "rad/s"}
     assert all(real[name]["min"] == "0.0" for name in ("M_brake_left", "M_brake_right",
                                                         "domega_drive_dtau_drive_left", "c_shaft"))
     outputs = {int(u.get("index")): set(map(int, u.get("dependencies").split()))
                for u in root.find("ModelStructure/Outputs")}
-    for name in COUPLING:
+    for name in COUPLING[:6]:
         assert outputs[index[name]] == {index[name] for name in INPUT_NAMES}, name
+    for side in ("left", "right"):  # the speeds the torques were solved with: the inputs themselves
+        assert outputs[index[f"omega_drive_ref_{side}"]] == {index[f"omega_drive_{side}"]}
     assert outputs[index["M_brake_torque_left"]] == {index["M_brake_left"]}
     assert outputs[index["omega_carrier"]] == outputs[index["omega_shaft_right"]] == set()
     assert sorted(outputs) == sorted(index[name] for name in OUTPUTS)

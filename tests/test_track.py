@@ -5,7 +5,7 @@ import random
 
 import pytest
 
-from track_fmu.drive import belt_force, step_derivatives, step_torque_driven
+from track_fmu.drive import drive_torque, step_derivatives, step_torque_driven
 from track_fmu.track import DRIVE_TORQUE, DRIVE_VELOCITY, Track, TrackParameters
 
 G = 58860.0
@@ -109,41 +109,28 @@ def test_backward_euler_step_is_exact_for_its_own_equation(track):
     assert J * (omega1 - omega0) / step == pytest.approx(torque - r.F_L * 0.3, abs=1e-6 * torque)
 
 
-MOTIONS = [(4.0, 0.0, 0.0, 1500.0), (4.0, 0.002, 0.006, 1000.0), (1.0, -0.003, -0.004, -900.0)]
-"""(v_x, v_y, omega_z, tau_drive) at which every contact point slips less than v_s once the belt settles."""
-
-
-def settled_belt(track, motion, step, impedance=0.0):
-    """The belt speed that is a fixed point of the step at ``motion`` (with the shaft's impedance)."""
-    v_x, v_y, omega_z, torque = motion
-    omega = v_x / 0.3
-    for _ in range(200):
-        omega = step_torque_driven(track, v_x, v_y, omega_z, G, 0.0, omega, torque, step, impedance, omega)
-    return omega
-
-
-@pytest.mark.parametrize("impedance", [0.0, -8000.0])
 @pytest.mark.parametrize("step", [1e-4, 1e-2, 0.1])
-@pytest.mark.parametrize("motion", MOTIONS)
-def test_step_derivatives_are_those_of_the_belt_step_composed_with_the_force_law(step, motion, impedance):
+@pytest.mark.parametrize("motion", [(4.0, 0.0, 0.0, 1500.0), (4.0, 0.002, 0.006, 1000.0),
+                                    (1.0, -0.003, -0.004, -900.0)])
+def test_step_derivatives_are_those_of_the_belt_step_composed_with_the_force_law(step, motion):
     """Finite differences of F(v, omega_1(v)) and omega_1(tau) through the real belt step.
 
     Every contact point slips less than v_s here, where the damper form of the
-    friction is its exact derivative.  With the shaft's impedance the belt is
-    tied to the drive line over the step: the force derivatives include it.
+    friction is its exact derivative.
     """
     track = Track(TrackParameters(alpha=0.0))  # fixed loads: the derivatives are at fixed loads
     v_x, v_y, omega_z, torque = motion
     loads = track.loads(G, 0.0)
     radius = 0.3
-    omega = settled_belt(track, motion, step, impedance)  # the linearisation point: a fixed point of the step
+    omega = v_x / radius
+    for _ in range(200):  # settle the belt: the linearisation point is a fixed point of the step
+        omega = step_torque_driven(track, v_x, v_y, omega_z, G, 0.0, omega, torque, step)
 
     def end_of_step(v, tau=torque):
-        w = step_torque_driven(track, *v, G, 0.0, omega, tau, step, impedance, omega)
+        w = step_torque_driven(track, *v, G, 0.0, omega, tau, step)
         return track.friction(loads, *v, w * radius), w
 
-    derivatives, admittance = step_derivatives(track, loads, v_x, v_y, omega_z, omega * radius, step, True,
-                                               impedance)
+    derivatives, admittance = step_derivatives(track, loads, v_x, v_y, omega_z, omega * radius, step, True)
     base = [v_x, v_y, omega_z]
     h = 1e-6
     for j in range(3):
@@ -154,63 +141,8 @@ def test_step_derivatives_are_those_of_the_belt_step_composed_with_the_force_law
         analytic = [derivatives[3 * i + j] for i in range(3)]
         assert analytic == pytest.approx(numeric, rel=1e-4, abs=1e-3 * 0.7 * G)
     d_tau = 1.0  # N m: large enough that the belt solver's tolerance does not show
-    numeric_response = (end_of_step(base, torque + d_tau)[1] - end_of_step(base, torque - d_tau)[1]) / (2 * d_tau)
-    # to tau_drive with the impedance held: the belt tied to the drive line
-    assert numeric_response == pytest.approx(admittance / (1.0 - impedance * admittance), rel=1e-5)
-
-
-@pytest.mark.parametrize("step", [1e-4, 1e-2, 0.1])
-@pytest.mark.parametrize("motion", MOTIONS)
-def test_the_admittance_is_the_response_to_the_shaft_torque_whatever_its_impedance(step, motion):
-    """The drive line models the sprocket as omega_1 = omega_e = omega_0 + g (tau - tau_ref).
-
-    When the torque and the expected speed it hands over move as that model says
-    (d omega_e = g d tau), the belt's end speed moves by g d tau too, with any Z:
-    g, the response to the torque on the sprocket, does not count the shaft.
-    """
-    track = Track(TrackParameters(alpha=0.0))
-    v_x, v_y, omega_z, torque = motion
-    loads = track.loads(G, 0.0)
-    omega = settled_belt(track, motion, step)
-    g = step_derivatives(track, loads, v_x, v_y, omega_z, omega * 0.3, step, True)[1]
-    d_tau = 1.0
-    for impedance in (-2e3, -2e4, -1e6):
-        assert step_derivatives(track, loads, v_x, v_y, omega_z, omega * 0.3, step, True, impedance)[1] == g
-        up, down = (step_torque_driven(track, v_x, v_y, omega_z, G, 0.0, omega, torque + sign * d_tau, step,
-                                       impedance, omega + sign * g * d_tau) for sign in (1.0, -1.0))
-        assert (up - down) / (2 * d_tau) == pytest.approx(g, rel=1e-5)
-
-
-@pytest.mark.parametrize("step", [1e-3, 1e-2, 0.1])
-@pytest.mark.parametrize("impedance", [-2e3, -2e4])
-def test_belt_step_with_the_shaft_impedance_solves_the_linear_system_in_closed_form(step, impedance):
-    """Straight, without tension, inside the band the friction is linear: F_L = k (omega r - v_x).
-
-    With ``k = mu_L G / v_s`` the belt equation J (w - w0)/h = tau + Z (w - w_e) - r F_L(w) gives
-    ``w = (J w0/h + tau - Z w_e + r k v_x) / (J/h - Z + r^2 k)``, the belt and the shaft solved together.
-    """
-    track = Track(TrackParameters(alpha=0.0))
-    radius, J, k = 0.3, track.parameters.J_drive, 0.7 * G / 0.02
-    v_x, tau = 4.0, 1500.0
-    omega0 = v_x / radius + 0.01
-    expected = omega0 + 0.05
-    omega = step_torque_driven(track, v_x, 0.0, 0.0, G, 0.0, omega0, tau, step, impedance, expected)
-    closed = (J * omega0 / step + tau - impedance * expected + radius * k * v_x) / (J / step - impedance
-                                                                                    + radius * radius * k)
-    assert omega == pytest.approx(closed, rel=1e-12)
-    assert abs(omega * radius - v_x) < 0.02  # inside the band: the linear case
-    force = belt_force(track, omega, omega0, tau, step, impedance, expected)
-    assert force == pytest.approx(k * (omega * radius - v_x), rel=1e-9)  # the ground force at the end speed
-
-
-@pytest.mark.parametrize("expected", [0.0, 13.3, -1e5])
-def test_without_impedance_the_expected_speed_changes_nothing(track, expected):
-    """Z = 0 (a host that does not wire the shaft's impedance): the torque held, bit for bit."""
-    for motion in MOTIONS:
-        held = step_torque_driven(track, *motion[:3], G, 0.05 * G, 13.0, motion[3], 0.01)
-        assert step_torque_driven(track, *motion[:3], G, 0.05 * G, 13.0, motion[3], 0.01, 0.0, expected) == held
-        assert belt_force(track, held, 13.0, motion[3], 0.01, 0.0, expected) == belt_force(
-            track, held, 13.0, motion[3], 0.01)
+    numeric_admittance = (end_of_step(base, torque + d_tau)[1] - end_of_step(base, torque - d_tau)[1]) / (2 * d_tau)
+    assert admittance == pytest.approx(numeric_admittance, rel=1e-5)
 
 
 def test_step_derivatives_velocity_driven_are_the_frozen_damper(track):
@@ -229,3 +161,13 @@ def test_step_derivatives_torque_driven_add_the_belt_inertia_when_sliding(track,
     assert derivatives.dFL_dvx == pytest.approx(-damping * belt / (damping + belt), rel=1e-12)
     assert admittance == pytest.approx(1.0 / (track.parameters.J_drive / step + 0.09 * damping), rel=1e-12)
     assert derivatives.dFT_dvy == pytest.approx(-0.6 * G, rel=1e-12)  # lateral: the frozen damper
+
+
+@pytest.mark.parametrize("speeds", [(13.0, 13.0, 20.0, 20.0), (-4.0, -4.0, 1e5, 1e5), (0.0, 0.0, 0.0, 0.0)])
+def test_the_drive_torque_at_the_speeds_it_was_solved_for_is_tau_drive_bit_for_bit(speeds):
+    """A Gauss-Seidel master hands the torque for the current speeds: taking it again changes nothing."""
+    omega, omega_ref, other, other_ref = speeds
+    for tau in (1500.0, -2.5e4, 0.0):
+        assert drive_torque(tau, -7000.0, 1200.0, omega, omega_ref, other, other_ref) == tau
+        assert drive_torque(tau, 0.0, 0.0, omega + 3.0, omega_ref, other - 1.0, other_ref) == tau  # no slopes
+

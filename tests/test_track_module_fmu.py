@@ -11,7 +11,7 @@ import pytest
 from fmpy.validation import validate_fmu
 
 from cosim.host import FMICallException
-from track_fmu.drive import step_derivatives, step_torque_driven
+from track_fmu.drive import drive_torque, step_derivatives, step_torque_driven
 from track_fmu.track import Track, TrackParameters
 from track_fmu.track_module_fmu import STEP_DERIVATIVES, MAX_WHEELS
 
@@ -47,7 +47,8 @@ def test_model_description_declares_units_dependencies_and_capabilities(built_fm
     outputs = {int(u.get("index")): u.get("dependencies") for u in root.find("ModelStructure/Outputs")}
     feedthrough = {index[n] for n in ("v_x", "v_y", "omega_z", "G", "M_pitch", "v_belt_cmd")}
     assert set(map(int, outputs[index["F_L"]].split())) == feedthrough
-    drive = {index[name] for name in ("tau_drive", "dtau_drive_domega_drive", "omega_drive_expected")}
+    drive = {index[name] for name in ("tau_drive", "dtau_drive_domega_drive", "dtau_drive_domega_other",
+                                      "omega_drive_ref", "omega_other_ref", "omega_other")}
     for output, dependencies in outputs.items():  # the drive inputs act over the coming step only
         assert drive.isdisjoint(map(int, (dependencies or "").split())), output
     # the belt speed at a communication point ends the implicit step with the inputs set now
@@ -154,28 +155,29 @@ def test_torque_step_accelerates_the_belt_and_settles_at_eq_3_17(instances, step
     assert torque == pytest.approx(F_L * 0.6 / 2, rel=1e-8)  # eq. 3.17: tau = F_L D/2
 
 
-def test_the_drive_inputs_act_over_the_coming_step_with_the_shaft_impedance(instances):
-    """The belt's step applies tau_drive + Z (omega - omega_expected); the next point's step derivatives
-    include that step's Z and size; the outputs at the point the drive inputs are set do not change."""
+def test_the_drive_torque_is_taken_again_at_the_sprocket_speeds_of_the_step_start(instances):
+    """Over a step the belt holds tau_drive + S (omega - omega_ref) + S_o (omega_other - omega_other_ref)."""
     motion = {"v_x": 4.0, "v_y": 0.1, "omega_z": 0.05, "G": 58860.0, "M_pitch": 2000.0}
-    drive = {"tau_drive": 2000.0, "dtau_drive_domega_drive": -7000.0, "omega_drive_expected": 13.5}
+    drive = {"tau_drive": 2000.0, "dtau_drive_domega_drive": -7000.0, "dtau_drive_domega_other": 1500.0,
+             "omega_drive_ref": 13.2, "omega_other_ref": 19.0, "omega_other": 19.5}
     track, plain = instances("track", v_belt_start=4.0), instances("plain", v_belt_start=4.0)
     for instance in (track, plain):
         instance.initialize()
         instance.set(**motion)
     track.set(**drive)
-    assert track.get(*FORCES, *DERIVATIVES) == plain.get(*FORCES, *DERIVATIVES)
+    plain.set(tau_drive=drive["tau_drive"])
+    assert track.get(*FORCES, *DERIVATIVES) == plain.get(*FORCES, *DERIVATIVES)  # no output depends on them
     h = 0.02
-    track.step(0.0, h)
-    model = Track(TrackParameters())
-    omega = step_torque_driven(model, *motion.values(), 4.0 / 0.3, drive["tau_drive"], h,
-                               drive["dtau_drive_domega_drive"], drive["omega_drive_expected"])
-    assert track.get("omega_drive") == [pytest.approx(omega, rel=1e-15)]  # (omega_drive is v_belt/r)
-    assert omega != step_torque_driven(model, *motion.values(), 4.0 / 0.3, drive["tau_drive"], h)  # Z acts
-    loads = track.get(*(f"G_wheel[{q}]" for q in range(1, 6)))
-    derivatives, admittance = step_derivatives(model, loads, 4.0, 0.1, 0.05, omega * 0.3, h, True,
-                                               drive["dtau_drive_domega_drive"])
-    assert track.get(*DERIVATIVES) == pytest.approx(list(derivatives) + [admittance], rel=1e-12)
+    for instance in (track, plain):
+        instance.step(0.0, h)
+    model, omega0 = Track(TrackParameters()), 4.0 / 0.3
+    held = drive_torque(*(drive[name] for name in ("tau_drive", "dtau_drive_domega_drive", "dtau_drive_domega_other")),
+                        omega0, drive["omega_drive_ref"], drive["omega_other"], drive["omega_other_ref"])
+    expected = step_torque_driven(model, *motion.values(), omega0, held, h)
+    assert track.get("omega_drive") == [pytest.approx(expected, rel=1e-15)]  # (omega_drive is v_belt/r)
+    assert plain.get("omega_drive") == [pytest.approx(step_torque_driven(model, *motion.values(), omega0,
+                                                                         drive["tau_drive"], h), rel=1e-15)]
+    assert held != drive["tau_drive"]
 
 
 def test_off_the_ground_forces_are_zero(instances):

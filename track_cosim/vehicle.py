@@ -9,7 +9,8 @@ forward speed with it (docs/model.md section 8).  The signals follow docs/model.
 chassis gives each track its velocities and normal load, each track returns its
 ground forces with their step derivatives, and the transmission and the
 tracks exchange sprocket speed and torque, each with its step response (the
-track's admittance, the shaft's impedance and the speed it expects).
+track's admittance; the torque's slopes against the sprocket speeds it was
+solved for, and those speeds).
 """
 
 from __future__ import annotations
@@ -33,22 +34,43 @@ MOTION = ("chassis.X", "chassis.Y", "chassis.psi", "chassis.r", "chassis.u", "ch
 """The chassis's path and body velocities: what a run of another master records by default."""
 
 _CHASSIS_TO_TRACK = ("v_x", "v_y", "omega_z", "G", "M_pitch")
-_TRACK_TO_CHASSIS = ("F_L", "F_T", "M_z") + tuple(
-    f"d{force}_d{velocity}" for force in ("F_L", "F_T", "M_z") for velocity in ("v_x", "v_y", "omega_z")
-)
-_TRACK_TO_TRANSMISSION = ("omega_drive", "domega_drive_dtau_drive")
-_TRANSMISSION_TO_TRACK = ("tau_drive", "dtau_drive_domega_drive", "omega_drive_expected")
+# Each link's physical signals, then the step responses that come with them (docs/coupling.md).
+_TRACK_TO_CHASSIS = (("F_L", "F_T", "M_z"), tuple(
+    f"d{force}_d{velocity}" for force in ("F_L", "F_T", "M_z") for velocity in ("v_x", "v_y", "omega_z")))
+_TRACK_TO_TRANSMISSION = (("omega_drive",), ("domega_drive_dtau_drive",))
+_TRANSMISSION_TO_TRACK = (("tau_drive",), ("dtau_drive_domega_drive", "dtau_drive_domega_other", "omega_drive_ref"))
 
 
-def connections() -> list[Connection]:
-    """Every connection of the vehicle, left side then right side."""
+def connections(step_responses: bool = True) -> list[Connection]:
+    """Every connection of the vehicle, left side then right side.
+
+    Without ``step_responses`` only the physical signals (velocities, loads,
+    forces, torques, speeds): not the step derivatives, the sprocket's
+    admittance, the drive torque's slopes and the sprocket speeds they are for
+    (and the other sprocket's speed, needed only with them), which a host
+    that wires only the physics leaves at their start values.
+    """
+    def names(link):
+        return link[0] + link[1] if step_responses else link[0]
+
     wires = []
     for side, track in SIDES.items():
         wires += [Connection("chassis", f"{name}_{side}", track, name) for name in _CHASSIS_TO_TRACK]
-        wires += [Connection(track, name, "chassis", f"{name}_{side}") for name in _TRACK_TO_CHASSIS]
-        wires += [Connection(track, name, "transmission", f"{name}_{side}") for name in _TRACK_TO_TRANSMISSION]
-        wires += [Connection("transmission", f"{name}_{side}", track, name) for name in _TRANSMISSION_TO_TRACK]
+        wires += [Connection(track, name, "chassis", f"{name}_{side}") for name in names(_TRACK_TO_CHASSIS)]
+        wires += [Connection(track, name, "transmission", f"{name}_{side}")
+                  for name in names(_TRACK_TO_TRANSMISSION)]
+        wires += [Connection("transmission", f"{name}_{side}", track, name) for name in names(_TRANSMISSION_TO_TRACK)]
+        if step_responses:  # the other sprocket, where the drive line's torque is taken again (docs/coupling.md)
+            other_side = next(other for other in SIDES if other != side)
+            wires += [Connection("transmission", f"omega_drive_ref_{other_side}", track, "omega_other_ref"),
+                      Connection(SIDES[other_side], "omega_drive", track, "omega_other")]
     return wires
+
+
+def step_response_connections() -> list[Connection]:
+    """The connections of :func:`connections` that carry a step response, not a physical signal."""
+    physical = set(connections(step_responses=False))
+    return [c for c in connections() if c not in physical]
 
 
 def driver_connections() -> list[Connection]:

@@ -12,18 +12,6 @@ with the implicit (backward) Euler method over the whole communication step,
 with the other inputs held: L-stable, so any step from 1e-4 s to 0.1 s is
 stable, and exact in the stationary state.
 
-The drive shaft can be implicit in the same step: over the step the drive
-line gives the torque as ``tau(omega) = tau_drive + Z (omega - omega_expected)``
-with its impedance ``Z <= 0`` (docs/coupling.md), so the belt equation at the
-end of the step is::
-
-    J_drive (omega - omega_0)/h = tau_drive + Z (omega - omega_expected) - F_L D_drive / 2
-
-``Z = 0`` is a torque held over the step (``omega_expected`` then does not
-matter).  Solved for the belt force, ``F_L,belt(omega) = (J/h - Z)(omega_free - omega)/r``
-with the free speed ``omega_free = omega_0 + [tau_drive + Z (omega_0 - omega_expected)]/(J/h - Z)``
-that the belt would reach without ground contact.
-
 The implicit equation is solved jointly with the track tension: at the new
 belt speed the belt equation itself gives F_L, so the end-wheel unloading
 ``dG = |F_L| sin(alpha)`` is known without an inner iteration.  Its residual
@@ -53,21 +41,15 @@ def step_torque_driven(
     omega_drive: float,
     tau_drive: float,
     step: float,
-    impedance: float = 0.0,
-    omega_expected: float = 0.0,
 ) -> float:
-    """Sprocket speed after one backward-Euler step of length ``step`` [rad/s].
-
-    The drive torque over the step is ``tau_drive + impedance (omega - omega_expected)``
-    at the end speed ``omega`` (module docstring); the defaults hold ``tau_drive``.
-    """
+    """Sprocket speed after one backward-Euler step of length ``step`` [rad/s]."""
     p = track.parameters
     radius = 0.5 * p.D_drive
-    impulse = step / (p.J_drive - impedance * step)  # (rad/s) per N m: 1/(J/h - Z)
-    free_speed = omega_drive + impulse * (tau_drive + impedance * (omega_drive - omega_expected))
+    impulse = step / p.J_drive  # (rad/s) per N m
+    free_speed = omega_drive + impulse * tau_drive
     if not total_load > 0.0 or p.mu_L == 0.0:
         return free_speed  # off the ground, or no longitudinal grip: the belt spins freely
-    # F_L,belt(omega) = (J/h - Z)(omega_free - omega) / r, and |F_L| <= mu_L G.
+    # F_L,belt(omega) = (tau - J (omega - omega_0)/h) / r, and |F_L| <= mu_L G.
     swing = impulse * p.mu_L * total_load * radius
     low, high = free_speed - swing, free_speed + swing
     tolerance = _RELATIVE_TOLERANCE * (abs(free_speed) + swing)
@@ -105,16 +87,21 @@ def step_torque_driven(
     return omega
 
 
-def belt_force(track: Track, omega: float, omega_drive: float, tau_drive: float, step: float,
-               impedance: float = 0.0, omega_expected: float = 0.0) -> float:
-    """F_L [N] that the belt equation of :func:`step_torque_driven` gives at the end speed ``omega``.
+def drive_torque(tau_drive: float, slope: float, slope_other: float, omega: float, omega_ref: float,
+                 omega_other: float, omega_other_ref: float) -> float:
+    """The drive torque to hold over a step, taken at the sprocket speeds of its start (docs/coupling.md).
 
-    ``(tau_drive + Z (omega - omega_expected) - J_drive (omega - omega_drive)/step) / r``
-    (module docstring); at the end speed of the step it is the ground force there.
+    The drive line solved ``tau_drive`` for the sprocket speeds ``omega_ref``
+    (this sprocket) and ``omega_other_ref`` (the other sprocket of the
+    differential) and gives its slopes against them; at the speeds ``omega``,
+    ``omega_other`` the step starts with, to first order::
+
+        tau = tau_drive + slope (omega - omega_ref) + slope_other (omega_other - omega_other_ref)
+
+    which is ``tau_drive`` itself where the speeds are those it was solved
+    for, and where the slopes are 0 (a drive line that gives none).
     """
-    p = track.parameters
-    return ((tau_drive + impedance * (omega - omega_expected) - p.J_drive * (omega - omega_drive) / step)
-            / (0.5 * p.D_drive))
+    return tau_drive + slope * (omega - omega_ref) + slope_other * (omega_other - omega_other_ref)
 
 
 def step_derivatives(
@@ -126,7 +113,6 @@ def step_derivatives(
     v_belt: float,
     step: float,
     torque_driven: bool,
-    impedance: float = 0.0,
 ) -> tuple[ForceJacobian, float]:
     """How the forces and the sprocket speed respond over one step (docs/coupling.md).
 
@@ -139,29 +125,22 @@ def step_derivatives(
     Velocity-driven, the belt speed is prescribed: the derivatives are those at
     fixed belt speed and the sprocket speed does not respond to torque.
     Torque-driven, the belt responds within the step as its backward-Euler
-    equation says, with the drive shaft's ``impedance`` ``Z <= 0`` over the
-    step (:func:`step_torque_driven`),
-    ``(J/h - Z) d(omega) = -r (dF_L/dv_j) dv_j - r^2 k d(omega)`` with
+    equation says, ``(J/h) d(omega) = -r (dF_L/dv_j) dv_j - r^2 k d(omega)`` with
     ``k = dF_L/dv_belt = -dF_L/dv_x``, so
 
-        dF_i/dv_j|step = dF_i/dv_j + (dF_i/dv_x)(dF_L/dv_j) r^2 / (J/h - Z + r^2 k)
+        dF_i/dv_j|step = dF_i/dv_j + (dF_i/dv_x)(dF_L/dv_j) r^2 / (J/h + r^2 k)
         d(omega)/d(tau)|step = 1 / (J/h + r^2 k)
-
-    The second is the response to the torque the shaft applies, ``Z`` left
-    out: the drive line that uses it models the sprocket against its own
-    shaft, whose impedance is in its own solve (docs/coupling.md).
     """
     damping = track.damping(loads, v_x, v_y, omega_z, v_belt)
     if not torque_driven:
         return damping, 0.0
     p = track.parameters
     radius_sq = 0.25 * p.D_drive * p.D_drive
-    belt = p.J_drive / step  # the belt's inertia over the step [N m s/rad]
-    admittance = 1.0 / (belt - radius_sq * damping.dFL_dvx)
-    gain = radius_sq * (1.0 / (belt - impedance - radius_sq * damping.dFL_dvx))  # r^2 / (J/h - Z + r^2 k)
+    admittance = 1.0 / (p.J_drive / step - radius_sq * damping.dFL_dvx)
+    gain = radius_sq * admittance
     d = damping
     row_L = (d.dFL_dvx, d.dFL_dvy, d.dFL_dwz)
-    k_L, k_T, k_M = d.dFL_dvx * gain, d.dFT_dvx * gain, d.dMz_dvx * gain  # (dF_i/dv_x) r^2 / (J/h - Z + r^2 k)
+    k_L, k_T, k_M = d.dFL_dvx * gain, d.dFT_dvx * gain, d.dMz_dvx * gain  # (dF_i/dv_x) r^2 / (J/h + r^2 k)
     return ForceJacobian(
         d.dFL_dvx + k_L * row_L[0], d.dFL_dvy + k_L * row_L[1], d.dFL_dwz + k_L * row_L[2],
         d.dFT_dvx + k_T * row_L[0], d.dFT_dvy + k_T * row_L[1], d.dFT_dwz + k_T * row_L[2],

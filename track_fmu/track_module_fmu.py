@@ -10,21 +10,19 @@ section 2 (track frame at C, x forward, y left, z up).
 Drive modes (parameter ``drive_mode``):
 
 - 0, torque-driven (default): ``tau_drive`` drives the belt state
-  ``omega_drive``, integrated implicitly (:mod:`track_fmu.drive`); over a
-  step the drive torque is ``tau_drive + dtau_drive_domega_drive (omega -
-  omega_drive_expected)`` at the sprocket's end speed ``omega``, the drive
-  shaft's impedance as the drive line gives it (docs/coupling.md; the
-  default 0 holds ``tau_drive`` over the step);
+  ``omega_drive``, integrated implicitly (:mod:`track_fmu.drive`); the
+  torque held over a step is ``tau_drive`` taken at the sprocket speeds of
+  the step's start with its slopes against them (``dtau_drive_domega_drive``,
+  ``dtau_drive_domega_other``; ``omega_drive_ref``, ``omega_other_ref`` the
+  speeds it was solved for, ``omega_other`` the other sprocket's speed now;
+  :func:`track_fmu.drive.drive_torque`, docs/coupling.md), ``tau_drive``
+  itself with the default slopes 0;
 - 1, velocity-driven: ``v_belt_cmd`` sets the belt speed.
 
 In both, ``tau_reaction = F_L D_drive/2`` is the ground's torque on the
 sprocket (eq. 3.17).  Beside the forces the FMU outputs their derivatives
 over one step with respect to the velocities, and the sprocket speed's
-response to the drive torque, for the stable coupling of docs/coupling.md;
-like the step size, the drive shaft's impedance in them is the last step's
-(no output depends on the drive inputs ``tau_drive``,
-``dtau_drive_domega_drive``, ``omega_drive_expected``: they act over the
-coming step).
+response to the drive torque, for the stable coupling of docs/coupling.md.
 ``e_x, e_y`` (eqs. 3.5-3.6) are clamped to
 +-1e6 m when omega_z = 0.  ``G <= 0`` means the track is off the ground and
 all ground forces are zero.  Per-wheel loads are the outputs ``G_wheel[q]``
@@ -44,7 +42,7 @@ from fmu_kit.slave import FmuSlave
 from fmu_kit.variables import INPUT, INTEGER, OUTPUT, PARAMETER, Variable, within
 from pythonfmu import DefaultExperiment
 
-from .drive import belt_force, step_derivatives, step_torque_driven
+from .drive import drive_torque, step_derivatives, step_torque_driven
 from .track import DRIVE_TORQUE, DRIVE_VELOCITY, Track, TrackParameters
 
 MAX_WHEELS = 20
@@ -67,10 +65,10 @@ MOMENT = 1e10
 """|M_pitch| [N m]: the largest load with a lever of 10 m."""
 TORQUE = 1e9
 """|tau_drive| [N m]."""
-IMPEDANCE = 1e15
-"""|dtau_drive_domega_drive| [N m s/rad]: the stiffest shaft the transmission takes (1e12 N m/rad) over 1000 s."""
+TORQUE_SLOPE = 1e15
+"""|dtau_drive_domega_drive|, |dtau_drive_domega_other| [N m s/rad]: a shaft of 1e12 N m/rad over 1000 s."""
 SPROCKET_SPEED = SPEED / (0.5 * LENGTH[0])
-"""|omega_drive_expected| [rad/s]: the largest belt speed on the smallest sprocket."""
+"""|omega_drive_ref|, |omega_other|, |omega_other_ref| [rad/s]: the largest belt speed on the smallest sprocket."""
 
 _LOAD_AND_MOTION = ("v_x", "v_y", "omega_z", "G", "M_pitch", "v_belt_cmd")
 _MOTION = ("v_x", "v_y", "omega_z", "v_belt_cmd")
@@ -117,11 +115,16 @@ VARIABLES = (
              "(x_G = M_pitch/G forward)", "N.m", **within(MOMENT)),
     Variable("tau_drive", INPUT, "Drive torque on the sprocket (torque-driven mode)", "N.m",
              **within(TORQUE)),
-    Variable("dtau_drive_domega_drive", INPUT, "Impedance of the drive shaft over the step: slope of the "
-             "drive torque against the sprocket speed (<= 0; 0: tau_drive held; docs/coupling.md)",
-             "N.m.s/rad", minimum=-IMPEDANCE, maximum=0.0),
-    Variable("omega_drive_expected", INPUT, "Sprocket speed at the step end for which tau_drive holds "
-             "(with dtau_drive_domega_drive)", "rad/s", **within(SPROCKET_SPEED)),
+    Variable("dtau_drive_domega_drive", INPUT, "Slope of tau_drive against this sprocket's speed it was "
+             "solved for (0: tau_drive held; docs/coupling.md)", "N.m.s/rad", **within(TORQUE_SLOPE)),
+    Variable("dtau_drive_domega_other", INPUT, "Slope of tau_drive against the other sprocket's speed it was "
+             "solved for (the other track of the differential)", "N.m.s/rad", **within(TORQUE_SLOPE)),
+    Variable("omega_drive_ref", INPUT, "This sprocket's speed tau_drive was solved for", "rad/s",
+             **within(SPROCKET_SPEED)),
+    Variable("omega_other_ref", INPUT, "The other sprocket's speed tau_drive was solved for", "rad/s",
+             **within(SPROCKET_SPEED)),
+    Variable("omega_other", INPUT, "The other sprocket's speed now (the other track's omega_drive)", "rad/s",
+             **within(SPROCKET_SPEED)),
     Variable("v_belt_cmd", INPUT, "Prescribed belt speed (velocity-driven mode)", "m/s",
              **within(SPEED)),
     # outputs
@@ -168,10 +171,6 @@ class BeltStep(NamedTuple):
     """Sprocket speed at the last communication point [rad/s]."""
     tau_held: float = 0.0
     """Drive torque held over the step since then [N m]."""
-    impedance_held: float = 0.0
-    """The drive shaft's impedance over that step [N m s/rad]."""
-    omega_expected_held: float = 0.0
-    """The sprocket speed for which tau_held holds [rad/s]."""
     derivative_step: float = 0.0
     """Length of that step, or jacobian_step before the first doStep [s]."""
     stepped: int = 0
@@ -190,7 +189,8 @@ class TrackModuleSlave(FmuSlave):
         super().__init__(**kwargs)
         vr = self.vr
         self._inputs = tuple(vr[name] for name in ("v_x", "v_y", "omega_z", "G", "M_pitch"))
-        self._drive = (vr["tau_drive"], vr["dtau_drive_domega_drive"], vr["omega_drive_expected"])
+        self._drive = tuple(vr[name] for name in ("tau_drive", "dtau_drive_domega_drive", "dtau_drive_domega_other"))
+        self._speeds = tuple(vr[name] for name in ("omega_drive_ref", "omega_other", "omega_other_ref"))
         self._v_belt_cmd = vr["v_belt_cmd"]
 
     def build_model(self):
@@ -208,15 +208,13 @@ class TrackModuleSlave(FmuSlave):
         return []
 
     def start_states(self):
-        self.state = BeltStep(self.value("v_belt_start") / self.radius, 0.0, 0.0, 0.0,
-                              self.value("jacobian_step"), 0)
+        self.state = BeltStep(self.value("v_belt_start") / self.radius, 0.0, self.value("jacobian_step"), 0)
 
     def _belt_speed(self, v_x, v_y, omega_z, load, pitch_moment) -> tuple[float, float]:
         """Belt speed at this communication point, for the inputs set now, and the end unloading it implies.
 
         Torque-driven, it ends the backward-Euler step from the last
-        communication point with the drive torque of that step (held, or
-        through the shaft's impedance) and the
+        communication point with the drive torque held over that step and the
         velocities and load set now (the end of the step): the belt is implicit
         in the chassis motion, as the chassis's step assumes (docs/coupling.md).
         The belt equation then gives F_L, hence the tension unloading
@@ -228,10 +226,10 @@ class TrackModuleSlave(FmuSlave):
         s = self.state
         if not s.stepped:
             return s.omega_step_start * self.radius, 0.0
-        omega = step_torque_driven(self.model, v_x, v_y, omega_z, load, pitch_moment, s.omega_step_start,
-                                   s.tau_held, s.derivative_step, s.impedance_held, s.omega_expected_held)
-        force = belt_force(self.model, omega, s.omega_step_start, s.tau_held, s.derivative_step,
-                           s.impedance_held, s.omega_expected_held)
+        p = self.model.parameters
+        omega = step_torque_driven(self.model, v_x, v_y, omega_z, load, pitch_moment,
+                                   s.omega_step_start, s.tau_held, s.derivative_step)
+        force = (s.tau_held - p.J_drive * (omega - s.omega_step_start) / s.derivative_step) / self.radius
         return omega * self.radius, abs(force) * self.model.sin_alpha
 
     def compute_outputs(self):
@@ -241,13 +239,16 @@ class TrackModuleSlave(FmuSlave):
         r = self.model.respond(*inputs, v_belt, unloading)
         derivatives, sprocket_admittance = step_derivatives(
             self.model, r.wheel_loads, inputs[0], inputs[1], inputs[2], v_belt, self.state.derivative_step,
-            self.drive_mode == DRIVE_TORQUE, self.state.impedance_held)
+            self.drive_mode == DRIVE_TORQUE)
         wheel_loads = r.wheel_loads + (0.0,) * (MAX_WHEELS - len(r.wheel_loads))
         return (r.F_L, r.F_T, r.M_z, r.x_G, r.C_G, v_belt / self.radius, v_belt,
                 r.F_L * self.radius, r.e_x, r.e_y) + tuple(derivatives) + (
                 sprocket_admittance,) + wheel_loads + (r.n_contact,)
 
     def advance(self, step):
-        """Start a new step: the belt speed now is its start, the drive inputs now hold over it."""
-        values, (tau, impedance, expected) = self.values, self._drive
-        self.state = BeltStep(self.current("omega_drive"), values[tau], values[impedance], values[expected], step, 1)
+        """Start a new step: the belt speed now is its start, the drive torque at it is held over it."""
+        values, omega = self.values, self.current("omega_drive")
+        tau, slope, slope_other = (values[i] for i in self._drive)
+        omega_ref, omega_other, omega_other_ref = (values[i] for i in self._speeds)
+        self.state = BeltStep(omega, drive_torque(tau, slope, slope_other, omega, omega_ref, omega_other,
+                                                  omega_other_ref), step, 1)

@@ -90,12 +90,16 @@ and at 0.1 s even against a sprocket damped by 1e4 N m s/rad of sliding
 ground contact; this scheme is stable at every step (tests/test_cletrac.py).
 A stationary state stays exact for every step: the increments vanish.
 
-With the torque the transmission hands over the impedance ``Z`` of each
-shaft (:func:`step`) and the sprocket end speed ``omega_expected`` its solve
-assumed, so that the track can apply ``tau + Z (omega - omega_expected)`` at
-the end speed it finds itself: the shaft is then implicit on the track side
-even when the sprocket speed the transmission solved with is one step old (a
-Jacobi master, docs/coupling.md).
+With the torques the transmission hands over their slopes against the two
+sprocket speeds it solved with, ``S_ij = d(tau_i)/d(omega_dj0)`` (:func:`step`),
+and those speeds (:func:`coupling`), so that a track can take its torque
+again at the sprocket speeds it knows when it starts the step,
+``tau_i + sum_j S_ij (omega_j - omega_j,ref)`` (the linearisation of this
+solve, exact on its brake pieces).  Where the speeds the transmission saw
+are the current ones (a master that sets them before it reads the torques)
+that adds nothing; where they are one step old (a Jacobi master, which reads
+every output before it sets any input) it gives the torques of the current
+speeds, to first order (docs/coupling.md).
 """
 
 from __future__ import annotations
@@ -271,17 +275,16 @@ class Sprocket(NamedTuple):
 
 
 class StepResult(NamedTuple):
-    """The states at the end of a step, the drive-shaft torques there and how they respond to the sprockets."""
+    """The states at the end of a step, the drive-shaft torques there and their slopes against the sprockets."""
 
     state: TransmissionState
     tau_left: float
     tau_right: float
-    impedance_left: float
-    """d(tau_left)/d(omega_d1) <= 0 with the left sprocket's end speed prescribed [N m s/rad] (:func:`step`)."""
-    impedance_right: float
-    omega_expected_left: float
-    """The left sprocket's end speed the step assumed, ``omega_d0 + g (tau_left - tau_ref)`` [rad/s]."""
-    omega_expected_right: float
+    dtau_left_domega_left: float
+    """d(tau_left)/d(omega_d0) of the left sprocket, < 0 [N m s/rad] (:func:`step`)."""
+    dtau_right_domega_right: float
+    dtau_cross: float
+    """d(tau_left)/d(omega_d0) of the right sprocket, equal to d(tau_right)/d(omega_d0) of the left [N m s/rad]."""
 
 
 _PIECES = tuple((left, right) for left in (-1, 0, 1) for right in (-1, 0, 1))
@@ -339,22 +342,18 @@ def step(p: CletracParameters, state: TransmissionState, M_engine: float, brake_
     If round-off puts every candidate a hair outside its piece (a root on a
     piece boundary), the least outside one is taken.
 
-    The step also gives each shaft's impedance ``Z = d(tau_1)/d(omega_d1)``,
-    the slope of its end torque against its sprocket's end speed when that
-    speed is prescribed instead of modelled (the other sprocket modelled as
-    before), on the brake pieces of the solution: ``tau_1`` falls by ``E``
-    per unit of ``omega_d1`` directly and rises again as the output shaft
-    follows.  With ``u = (1, U_p)`` (left; ``(1, -U_p)`` right), the
-    equations' matrix ``B`` without this shaft and ``beta = u^T B^-1 u`` (the
-    transmission's admittance at the shaft)::
+    The step also gives the slopes of the end torques against the sprockets'
+    start speeds ``omega_d0``, on the brake pieces of the solution (where
+    the step is linear in them): with ``p_i = E/D_i`` the slope of the
+    shaft torque at fixed output shaft, ``u_L = (1, U_p)``, ``u_R = (1, -U_p)``
+    the shafts' directions in ``(omega_c, delta)`` and ``A`` the equations'
+    matrix (:class:`_BrakedSystem`)::
 
-        Z = -E / (1 + E beta / U_t^2),    -E <= Z < 0
+        S_ij = d(tau_i1)/d(omega_dj0) = -delta_ij p_i + p_i p_j u_i^T A^-1 u_j / U_t^2
 
-    the shaft's ``E`` in series with the transmission (docs/coupling.md).  On
-    the same pieces ``tau_1`` is linear in ``omega_d1``, so
-    ``tau_1 + Z (omega - omega_expected)`` is the step's end torque for any
-    end speed ``omega`` of the sprocket, ``omega_expected = omega_d0 + g (tau_1 - tau_ref)``
-    the one the step assumed.
+    a symmetric matrix: the shaft gives way by ``p_i`` directly, and the
+    drive line follows and takes back part of it (``S_ii < 0``); through the
+    differential the other sprocket's speed acts too (docs/coupling.md).
 
     A stationary state (all speeds constant, ``omega_d`` equal to the
     sprocket-side shaft speed, ``tau_ref`` equal to the shaft torque) is a
@@ -395,17 +394,16 @@ def step(p: CletracParameters, state: TransmissionState, M_engine: float, brake_
     omega_c1, delta1 = omega_c0 + d_omega_c, delta0 + d_delta
     tau_left1 = tau_left0 + q_left * (d_omega_c + U_p * d_delta)
     tau_right1 = tau_right0 + q_right * (d_omega_c - U_p * d_delta)
-    expected_left = _sprocket_end_speed(left, tau_left1)
-    expected_right = _sprocket_end_speed(right, tau_right1)
     end = _speeds(U_p, omega_c1, delta1)
-    conductance = E / (U_t * U_t)  # E/U_t^2: the shaft's slope d(Q)/d(omega_shaft) with its sprocket prescribed
+    p_left, p_right = q_left * U_t, q_right * U_t  # E/D: d(tau_0)/d(omega_d0) is -p
+    mixing = 1.0 / (U_t * U_t)
     return StepResult(
-        TransmissionState(omega_c1, delta1, twist_left0 + h * (end[2] / U_t - expected_left),
-                          twist_right0 + h * (end[3] / U_t - expected_right)),
+        TransmissionState(omega_c1, delta1, twist_left0 + h * (end[2] / U_t - _sprocket_end_speed(left, tau_left1)),
+                          twist_right0 + h * (end[3] / U_t - _sprocket_end_speed(right, tau_right1))),
         tau_left1, tau_right1,
-        -E / (1.0 + conductance * system.admittance(solved, 1.0, 0.0, system.q_right)),
-        -E / (1.0 + conductance * system.admittance(solved, -1.0, system.q_left, 0.0)),
-        expected_left, expected_right)
+        -p_left + p_left * p_left * mixing * system.form(solved, 1.0, 1.0),
+        -p_right + p_right * p_right * mixing * system.form(solved, -1.0, -1.0),
+        p_left * p_right * mixing * system.form(solved, 1.0, -1.0))
 
 
 def _shaft_end_torque(K_shaft: float, U_t: float, E: float, twist0: float, omega_shaft: float,
@@ -464,11 +462,11 @@ class _BrakedSystem:
         det = a_cc * a_dd - a_cd * a_cd
         return (a_cd * r_d - a_dd * r_c) / det, (a_cd * r_c - a_cc * r_d) / det
 
-    def admittance(self, pieces: tuple[int, int], sign: float, q_left: float, q_right: float) -> float:
-        """``u^T A^-1 u`` for ``u = (1, sign U_p)`` and the matrix of ``pieces`` with these shaft slopes."""
-        a_cc, a_cd, a_dd = self.matrix(pieces, q_left, q_right)
-        u = sign * self.U_p
-        return (a_dd - 2.0 * u * a_cd + u * u * a_cc) / (a_cc * a_dd - a_cd * a_cd)
+    def form(self, pieces: tuple[int, int], sign_a: float, sign_b: float) -> float:
+        """``u_a^T A^-1 u_b`` for ``u = (1, sign U_p)`` and the equations' matrix ``A`` on ``pieces``."""
+        a_cc, a_cd, a_dd = self.matrix(pieces, self.q_left, self.q_right)
+        a, b = sign_a * self.U_p, sign_b * self.U_p
+        return (a_dd - (a + b) * a_cd + a * b * a_cc) / (a_cc * a_dd - a_cd * a_cd)
 
     def pieces_of(self, increments: tuple[float, float]) -> tuple[int, int]:
         """The brake pieces the drums are in after ``increments``."""
@@ -542,28 +540,32 @@ class Coupling(NamedTuple):
     tau_left: float
     """Torque on the left sprocket at the end of the coming step [N m]."""
     tau_right: float
-    impedance_left: float
-    """Its slope against the left sprocket's end speed, ``Z <= 0`` [N m s/rad]; 0 before the first step."""
-    impedance_right: float
-    omega_expected_left: float
-    """The left sprocket's end speed that ``tau_left`` is for [rad/s]."""
-    omega_expected_right: float
+    dtau_left_domega_left: float
+    """Slope of tau_left against the left sprocket's speed it was made for [N m s/rad]."""
+    dtau_right_domega_right: float
+    dtau_left_domega_right: float
+    """Slope of tau_left against the right sprocket's speed it was made for [N m s/rad]."""
+    dtau_right_domega_left: float
+    omega_left: float
+    """The left sprocket's speed the torques were made for [rad/s]."""
+    omega_right: float
 
 
 def coupling(p: CletracParameters, s: DriveLine, u: Inputs, solved: StepResult | None = None) -> Coupling:
-    """The torques, impedances and expected speeds of the coming step (module docstring).
+    """The torques of the coming step, their slopes and the sprocket speeds they are for (module docstring).
 
     ``solved`` is :func:`coupled_step` for the same ``p, s, u`` if already made.
-    Before the first step: the spring-damper torques of the start state, held
-    (``Z = 0``), for the sprocket speeds set now.
+    Before the first step: the spring-damper torques of the start state, with
+    the slope ``-c_shaft`` of its damper.
     """
     result = solved if solved is not None else coupled_step(p, s, u)
     if result is not None:
-        return Coupling(result.tau_left, result.tau_right, result.impedance_left, result.impedance_right,
-                        result.omega_expected_left, result.omega_expected_right)
+        return Coupling(result.tau_left, result.tau_right, result.dtau_left_domega_left,
+                        result.dtau_right_domega_right, result.dtau_cross, result.dtau_cross,
+                        u.omega_drive_left, u.omega_drive_right)
     now = _speeds(p.U_p, s.omega_c, s.delta)
     return Coupling(shaft_torque(p, s.twist_left, now[2], u.omega_drive_left),
-                    shaft_torque(p, s.twist_right, now[3], u.omega_drive_right), 0.0, 0.0,
+                    shaft_torque(p, s.twist_right, now[3], u.omega_drive_right), -p.c_shaft, -p.c_shaft, 0.0, 0.0,
                     u.omega_drive_left, u.omega_drive_right)
 
 

@@ -21,14 +21,15 @@ doStep, so that the torque the track holds over the step is the one the
 transmission's implicit step uses; before the first doStep it is the
 spring-damper torque of the start state.  This makes the spring-sprocket loop
 stable at every step in a master that sets the sprocket speeds before it
-reads the torque.  With the torque come the shaft's impedance
-``dtau_drive_domega_drive_*`` (``Z <= 0``, the slope of that torque against
-the sprocket's end speed) and the sprocket speed it is for,
-``omega_drive_expected_*``: a track that applies ``tau + Z (omega - omega_expected)``
-at its own end speed has the shaft implicit whatever the master's order,
-which keeps masters that read every output before they set any input
-(Jacobi) stable too (docs/coupling.md; before the first doStep ``Z = 0``).
-All three depend directly on every input: a master must set all of them
+reads the torque.  With the torques come their slopes against the two
+sprocket speeds they were solved with, ``dtau_drive_domega_drive_*`` (own
+sprocket) and ``dtau_drive_domega_other_*`` (the other one, through the
+differential), and those speeds, ``omega_drive_ref_*``: a track takes its
+torque again at the sprocket speeds it has when it starts the step, which
+adds nothing in a master that sets the speeds before it reads the torques
+and corrects the one-step-old speeds of a master that reads every output
+before it sets any input (Jacobi; docs/coupling.md).  All of them depend
+directly on every input: a master must set all inputs
 (``domega_drive_dtau_drive_*``, ``M_engine`` and the brakes too) before
 reading them, as the declared dependencies tell a sorting master.  At a
 change of the step size they were computed for the previous size (first
@@ -113,13 +114,16 @@ VARIABLES = (
     Variable("tau_drive_right", OUTPUT, "Drive-shaft torque on the right sprocket over the coming step (its "
              "value at the step end, backward Euler)", "N.m", depends_on=INPUT_NAMES),
 ) + tuple(
-    Variable(f"dtau_drive_domega_drive_{side}", OUTPUT, f"Impedance of the {side} drive shaft over the coming "
-             f"step: slope of tau_drive_{side} against the {side} sprocket's end speed (<= 0)", "N.m.s/rad",
-             depends_on=INPUT_NAMES)
+    Variable(f"dtau_drive_domega_drive_{side}", OUTPUT, f"Slope of tau_drive_{side} against the {side} "
+             f"sprocket speed it was solved with (omega_drive_ref_{side})", "N.m.s/rad", depends_on=INPUT_NAMES)
     for side in ("left", "right")
 ) + tuple(
-    Variable(f"omega_drive_expected_{side}", OUTPUT, f"The {side} sprocket's end speed for which "
-             f"tau_drive_{side} holds", "rad/s", depends_on=INPUT_NAMES)
+    Variable(f"dtau_drive_domega_other_{side}", OUTPUT, f"Slope of tau_drive_{side} against the {other} "
+             f"sprocket speed it was solved with (omega_drive_ref_{other})", "N.m.s/rad", depends_on=INPUT_NAMES)
+    for side, other in (("left", "right"), ("right", "left"))
+) + tuple(
+    Variable(f"omega_drive_ref_{side}", OUTPUT, f"The {side} sprocket speed the torques were solved with "
+             f"(the input omega_drive_{side})", "rad/s", depends_on=(f"omega_drive_{side}",))
     for side in ("left", "right")
 ) + (
     Variable("omega_carrier", OUTPUT, "Carrier speed omega_c", "rad/s"),

@@ -1,0 +1,176 @@
+"""A plain fixed-step Jacobi co-simulation of an SSP system over fmpy, as a simple third-party host runs it.
+
+At every communication point the executor reads every connected output,
+then sets every connected input from what it read and the input signals,
+then steps every instance over the step with those inputs held (zero-order
+hold).  No output is read after an input it depends on was set at the same
+point, so a direct-feedthrough signal lags one step behind the Gauss-Seidel
+exchange of :mod:`cosim.master`; the FMUs' declared dependencies are not
+looked at.  Only at t = 0, after the initialisation, is the exchange repeated
+once per instance, so that the first step starts from consistent values
+(each exchange carries them one instance further along any chain of direct
+feedthrough), as libcosim and ecos settle their initial values: with every
+connection wired its runs are libcosim's to rounding.
+
+``dropped`` leaves connections of the SSP file unwired, as a host that
+connects only some of an FMU's signals would: their inputs keep the start
+values the FMUs declare (or those ``start_values`` sets).  The executor knows
+no particular system; the caller names the connections.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+from collections import defaultdict
+from pathlib import Path
+from typing import Callable, Collection, Iterable
+
+import numpy as np
+from fmpy import extract
+
+from .host import FMICallException, FmuFile, FmuInstance
+from .master import CosimulationError, Result
+from .ssp import read_system
+from .system import Connection
+
+
+def _split(key: str) -> tuple[str, str]:
+    instance, _, variable = key.partition(".")
+    if not instance or not variable:
+        raise KeyError(f"{key!r} is not of the form 'instance.variable'")
+    return instance, variable
+
+
+def run_jacobi(ssp: Path, start_values: dict[str, float], inputs: dict[str, Callable[[float], float]],
+               stop_time: float, step: float, record: Iterable[str],
+               dropped: Collection[Connection] = ()) -> Result:
+    """Run the SSP system from t = 0 to ``stop_time`` with the Jacobi exchange (module docstring).
+
+    ``start_values`` map ``"instance.variable"`` to values set before
+    initialisation; ``inputs`` map unconnected inputs to functions of time,
+    set at every communication point; ``record`` names the
+    ``"instance.variable"`` columns of the result, read at every
+    communication point from t = 0 to ``stop_time`` with the connected
+    outputs.  ``dropped`` are connections of the system left unwired.
+
+    Raises:
+        ValueError: a step that is not a finite number > 0, a stop time that
+            leaves no step, or a dropped connection that is not in the system.
+        KeyError: a variable that no instance has.
+        CosimulationError: an FMU call failed (with the rows recorded before).
+    """
+    if not (math.isfinite(step) and step > 0.0):
+        raise ValueError(f"communication step = {step!r} s; it must be a finite number > 0")
+    steps = int(round(stop_time / step))
+    if steps < 1:
+        raise ValueError(f"stop time {stop_time!r} s leaves no step of {step!r} s")
+    system = read_system(Path(ssp))
+    dropped = set(dropped)
+    unknown = [c for c in dropped if c not in system.connections]
+    if unknown:
+        raise ValueError(f"dropped connections not in {ssp}: {', '.join(map(_describe, unknown))}")
+    wires = [c for c in system.connections if c not in dropped]
+    record = list(record)
+    unzip_dir = extract(str(ssp))
+    files = {source: FmuFile(Path(unzip_dir, source)) for source in set(system.components.values())}
+    instances: dict[str, FmuInstance] = {}
+    rows: list[list[float]] = []
+    try:
+        for name, source in system.components.items():
+            instances[name] = files[source].instantiate(name)
+        for key in (*start_values, *inputs, *record):
+            owner, variable = _split(key)
+            if owner not in instances or variable not in instances[owner].fmu.variables:
+                raise KeyError(f"no variable {key!r} in the system (instances: {', '.join(instances)})")
+        for key, value in start_values.items():
+            owner, variable = _split(key)
+            instances[owner].set(**{variable: value})
+        exchange = _Exchange(instances, wires, record, inputs)
+        time = 0.0
+        try:
+            for name, instance in instances.items():
+                _call(name, "initialisation", lambda: instance.initialize(0.0))
+            for _ in instances:  # consistent values at t = 0: each exchange carries them one instance on
+                exchange.read()
+                exchange.set(0.0)
+            for k in range(steps):
+                time = k * step
+                rows.append([time] + exchange.read())
+                exchange.set(time)
+                for name, instance in instances.items():
+                    _call(name, "fmi2DoStep", lambda: instance.step(time, step))
+            time = steps * step
+            rows.append([time] + exchange.read())
+        except _Failed as failed:
+            log = "; ".join(instances[failed.instance].errors()[-3:]) or "no message logged"
+            raise CosimulationError(f"instance {failed.instance}: {failed.call} failed at t = {time:.6g} s: {log} "
+                                    f"[{failed.__cause__}]", _result(record, rows)) from failed.__cause__
+    finally:
+        for instance in instances.values():
+            instance.free()
+        for fmu in files.values():
+            fmu.close()
+        shutil.rmtree(unzip_dir, ignore_errors=True)
+    return _result(record, rows)
+
+
+def _result(record: list[str], rows: list[list[float]]) -> Result:
+    return Result(["time"] + record, np.array(rows, dtype=float).reshape(len(rows), 1 + len(record)))
+
+
+def _describe(c: Connection) -> str:
+    return f"{c.source}.{c.output} -> {c.target}.{c.input}"
+
+
+class _Failed(Exception):
+    """An FMI call of the stepping loop failed: the instance and the call."""
+
+    def __init__(self, instance: str, call: str):
+        super().__init__(f"{instance}: {call}")
+        self.instance, self.call = instance, call
+
+
+def _call(instance: str, call: str, action):
+    try:
+        return action()
+    except FMICallException as failure:
+        raise _Failed(instance, call) from failure
+
+
+class _Exchange:
+    """The reads and sets of one communication point: each instance read once, then each set once."""
+
+    def __init__(self, instances: dict[str, FmuInstance], wires: list[Connection], record: list[str],
+                 inputs: dict[str, Callable[[float], float]]):
+        self.instances = instances
+        reads = defaultdict(list)  # instance -> its variables to read, in order
+        for c in wires:
+            reads[c.source].append(c.output)
+        for key in record:
+            instance, variable = _split(key)
+            reads[instance].append(variable)
+        self.reads = {name: list(dict.fromkeys(names)) for name, names in reads.items()}
+        self.values: dict[tuple[str, str], float] = {}
+        self.sets = defaultdict(list)  # instance -> [(input, source, output)]
+        for c in wires:
+            self.sets[c.target].append((c.input, c.source, c.output))
+        self.signals = defaultdict(list)  # instance -> [(input, function of time)]
+        for key, function in inputs.items():
+            instance, variable = _split(key)
+            self.signals[instance].append((variable, function))
+        self.record = [_split(key) for key in record]
+
+    def read(self) -> list[float]:
+        """Read every connected and recorded output; return the recorded ones."""
+        for name, variables in self.reads.items():
+            read = _call(name, "fmi2GetReal", lambda: self.instances[name].get(*variables))
+            self.values.update(zip(((name, v) for v in variables), read))
+        return [self.values[key] for key in self.record]
+
+    def set(self, time: float) -> None:
+        """Set every connected input from the last read, and the input signals at ``time``."""
+        for name in dict.fromkeys([*self.sets, *self.signals]):
+            values = {variable: self.values[(source, output)] for variable, source, output in self.sets[name]}
+            values.update((variable, float(function(time))) for variable, function in self.signals[name])
+            _call(name, "fmi2SetReal", lambda: self.instances[name].set(**values))

@@ -48,7 +48,7 @@ def test_model_description_declares_units_dependencies_and_capabilities(built_fm
     feedthrough = {index[n] for n in ("v_x", "v_y", "omega_z", "G", "M_pitch", "v_belt_cmd")}
     assert set(map(int, outputs[index["F_L"]].split())) == feedthrough
     drive = {index[name] for name in ("tau_drive", "dtau_drive_domega_drive", "dtau_drive_domega_other",
-                                      "omega_drive_ref", "omega_other_ref", "omega_other")}
+                                      "omega_drive_ref", "omega_drive_now", "omega_other_ref", "omega_other_now")}
     for output, dependencies in outputs.items():  # the drive inputs act over the coming step only
         assert drive.isdisjoint(map(int, (dependencies or "").split())), output
     # the belt speed at a communication point ends the implicit step with the inputs set now
@@ -156,10 +156,10 @@ def test_torque_step_accelerates_the_belt_and_settles_at_eq_3_17(instances, step
 
 
 def test_the_drive_torque_is_taken_again_at_the_sprocket_speeds_of_the_step_start(instances):
-    """Over a step the belt holds tau_drive + S (omega - omega_ref) + S_o (omega_other - omega_other_ref)."""
+    """Over a step the belt holds tau_drive + S (omega_now - omega_ref) + S_o (omega_other_now - omega_other_ref)."""
     motion = {"v_x": 4.0, "v_y": 0.1, "omega_z": 0.05, "G": 58860.0, "M_pitch": 2000.0}
     drive = {"tau_drive": 2000.0, "dtau_drive_domega_drive": -7000.0, "dtau_drive_domega_other": 1500.0,
-             "omega_drive_ref": 13.2, "omega_other_ref": 19.0, "omega_other": 19.5}
+             "omega_drive_ref": 13.2, "omega_drive_now": 13.25, "omega_other_ref": 19.0, "omega_other_now": 19.5}
     track, plain = instances("track", v_belt_start=4.0), instances("plain", v_belt_start=4.0)
     for instance in (track, plain):
         instance.initialize()
@@ -171,8 +171,9 @@ def test_the_drive_torque_is_taken_again_at_the_sprocket_speeds_of_the_step_star
     for instance in (track, plain):
         instance.step(0.0, h)
     model, omega0 = Track(TrackParameters()), 4.0 / 0.3
-    held = drive_torque(*(drive[name] for name in ("tau_drive", "dtau_drive_domega_drive", "dtau_drive_domega_other")),
-                        omega0, drive["omega_drive_ref"], drive["omega_other"], drive["omega_other_ref"])
+    held = drive_torque(*(drive[name] for name in ("tau_drive", "dtau_drive_domega_drive", "dtau_drive_domega_other",
+                                                   "omega_drive_now", "omega_drive_ref", "omega_other_now",
+                                                   "omega_other_ref")))
     expected = step_torque_driven(model, *motion.values(), omega0, held, h)
     assert track.get("omega_drive") == [pytest.approx(expected, rel=1e-15)]  # (omega_drive is v_belt/r)
     assert plain.get("omega_drive") == [pytest.approx(step_torque_driven(model, *motion.values(), omega0,

@@ -146,8 +146,8 @@ def test_runs_on_reset_instances_equal_fresh_runs(ssp):
 def test_the_master_reads_each_instance_once_and_sets_each_target_once_per_level(built_fmus):
     """18 FMI calls per step for the vehicle: 4 reads (+2 of Integers), 8 sets, 4 doSteps, no extra record.
 
-    The sets: the tracks (level 0), the chassis, the transmission and each track with the other
-    sprocket's speed (level 1), the tracks with the drive torques (level 2).
+    The sets: the tracks (level 0), the chassis, the transmission and each track with the two sprocket
+    speeds (its own connected back, the other track's; level 1), the tracks with the drive torques (level 2).
     """
     with Master(built_fmus["TrackedVehicle"]) as master:
         reads = [reader.instance.name for level in master._levels for reader in level.readers]

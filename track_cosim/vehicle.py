@@ -46,9 +46,9 @@ def connections(step_responses: bool = True) -> list[Connection]:
 
     Without ``step_responses`` only the physical signals (velocities, loads,
     forces, torques, speeds): not the step derivatives, the sprocket's
-    admittance, the drive torque's slopes and the sprocket speeds they are for
-    (and the other sprocket's speed, needed only with them), which a host
-    that wires only the physics leaves at their start values.
+    admittance, the drive torque's slopes, the sprocket speeds they are for
+    and the speeds the track takes them at (needed only with them), which a
+    host that wires only the physics leaves at their start values.
     """
     def names(link):
         return link[0] + link[1] if step_responses else link[0]
@@ -60,10 +60,11 @@ def connections(step_responses: bool = True) -> list[Connection]:
         wires += [Connection(track, name, "transmission", f"{name}_{side}")
                   for name in names(_TRACK_TO_TRANSMISSION)]
         wires += [Connection("transmission", f"{name}_{side}", track, name) for name in names(_TRANSMISSION_TO_TRACK)]
-        if step_responses:  # the other sprocket, where the drive line's torque is taken again (docs/coupling.md)
+        if step_responses:  # the speeds at which the track takes the drive torque again (docs/coupling.md)
             other_side = next(other for other in SIDES if other != side)
             wires += [Connection("transmission", f"omega_drive_ref_{other_side}", track, "omega_other_ref"),
-                      Connection(SIDES[other_side], "omega_drive", track, "omega_other")]
+                      Connection(track, "omega_drive", track, "omega_drive_now"),
+                      Connection(SIDES[other_side], "omega_drive", track, "omega_other_now")]
     return wires
 
 

@@ -89,12 +89,12 @@ def step_torque_driven(
 
 def drive_torque(tau_drive: float, slope: float, slope_other: float, omega: float, omega_ref: float,
                  omega_other: float, omega_other_ref: float) -> float:
-    """The drive torque to hold over a step, taken at the sprocket speeds of its start (docs/coupling.md).
+    """The drive torque to hold over a step, taken at the sprocket speeds the drive line steps with.
 
     The drive line solved ``tau_drive`` for the sprocket speeds ``omega_ref``
     (this sprocket) and ``omega_other_ref`` (the other sprocket of the
     differential) and gives its slopes against them; at the speeds ``omega``,
-    ``omega_other`` the step starts with, to first order::
+    ``omega_other`` it steps with, to first order (docs/coupling.md)::
 
         tau = tau_drive + slope (omega - omega_ref) + slope_other (omega_other - omega_other_ref)
 

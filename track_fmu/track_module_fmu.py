@@ -11,12 +11,15 @@ Drive modes (parameter ``drive_mode``):
 
 - 0, torque-driven (default): ``tau_drive`` drives the belt state
   ``omega_drive``, integrated implicitly (:mod:`track_fmu.drive`); the
-  torque held over a step is ``tau_drive`` taken at the sprocket speeds of
-  the step's start with its slopes against them (``dtau_drive_domega_drive``,
-  ``dtau_drive_domega_other``; ``omega_drive_ref``, ``omega_other_ref`` the
-  speeds it was solved for, ``omega_other`` the other sprocket's speed now;
-  :func:`track_fmu.drive.drive_torque`, docs/coupling.md), ``tau_drive``
-  itself with the default slopes 0;
+  torque held over a step is ``tau_drive`` taken at the sprocket speeds the
+  drive line steps with, with its slopes against them
+  (``dtau_drive_domega_drive``, ``dtau_drive_domega_other``;
+  ``omega_drive_ref``, ``omega_other_ref`` the speeds it was solved for,
+  ``omega_drive_now``, ``omega_other_now`` those of this communication
+  point: this track's and the other track's ``omega_drive`` as the master
+  hands them on; :func:`track_fmu.drive.drive_torque`, docs/coupling.md),
+  ``tau_drive`` itself with the default slopes 0 (the four speeds matter
+  only with the slopes: wire all six or none);
 - 1, velocity-driven: ``v_belt_cmd`` sets the belt speed.
 
 In both, ``tau_reaction = F_L D_drive/2`` is the ground's torque on the
@@ -68,7 +71,7 @@ TORQUE = 1e9
 TORQUE_SLOPE = 1e15
 """|dtau_drive_domega_drive|, |dtau_drive_domega_other| [N m s/rad]: a shaft of 1e12 N m/rad over 1000 s."""
 SPROCKET_SPEED = SPEED / (0.5 * LENGTH[0])
-"""|omega_drive_ref|, |omega_other|, |omega_other_ref| [rad/s]: the largest belt speed on the smallest sprocket."""
+"""|omega_drive_ref|, |omega_drive_now| ... [rad/s]: the largest belt speed on the smallest sprocket."""
 
 _LOAD_AND_MOTION = ("v_x", "v_y", "omega_z", "G", "M_pitch", "v_belt_cmd")
 _MOTION = ("v_x", "v_y", "omega_z", "v_belt_cmd")
@@ -123,8 +126,10 @@ VARIABLES = (
              **within(SPROCKET_SPEED)),
     Variable("omega_other_ref", INPUT, "The other sprocket's speed tau_drive was solved for", "rad/s",
              **within(SPROCKET_SPEED)),
-    Variable("omega_other", INPUT, "The other sprocket's speed now (the other track's omega_drive)", "rad/s",
-             **within(SPROCKET_SPEED)),
+    Variable("omega_drive_now", INPUT, "This sprocket's speed at this communication point as the drive line "
+             "gets it (this track's omega_drive, connected back)", "rad/s", **within(SPROCKET_SPEED)),
+    Variable("omega_other_now", INPUT, "The other sprocket's speed at this communication point (the other "
+             "track's omega_drive)", "rad/s", **within(SPROCKET_SPEED)),
     Variable("v_belt_cmd", INPUT, "Prescribed belt speed (velocity-driven mode)", "m/s",
              **within(SPEED)),
     # outputs
@@ -190,7 +195,8 @@ class TrackModuleSlave(FmuSlave):
         vr = self.vr
         self._inputs = tuple(vr[name] for name in ("v_x", "v_y", "omega_z", "G", "M_pitch"))
         self._drive = tuple(vr[name] for name in ("tau_drive", "dtau_drive_domega_drive", "dtau_drive_domega_other"))
-        self._speeds = tuple(vr[name] for name in ("omega_drive_ref", "omega_other", "omega_other_ref"))
+        self._speeds = tuple(vr[name] for name in ("omega_drive_now", "omega_drive_ref", "omega_other_now",
+                                                   "omega_other_ref"))
         self._v_belt_cmd = vr["v_belt_cmd"]
 
     def build_model(self):
@@ -246,9 +252,8 @@ class TrackModuleSlave(FmuSlave):
                 sprocket_admittance,) + wheel_loads + (r.n_contact,)
 
     def advance(self, step):
-        """Start a new step: the belt speed now is its start, the drive torque at it is held over it."""
-        values, omega = self.values, self.current("omega_drive")
+        """Start a new step: the belt speed now is its start, the drive torque at the drive line's speeds is held."""
+        values = self.values
         tau, slope, slope_other = (values[i] for i in self._drive)
-        omega_ref, omega_other, omega_other_ref = (values[i] for i in self._speeds)
-        self.state = BeltStep(omega, drive_torque(tau, slope, slope_other, omega, omega_ref, omega_other,
-                                                  omega_other_ref), step, 1)
+        self.state = BeltStep(self.current("omega_drive"),
+                              drive_torque(tau, slope, slope_other, *(values[i] for i in self._speeds)), step, 1)

@@ -33,6 +33,7 @@ from track_cosim.crosscheck import experiment_for, input_table
 from track_cosim.scenario import load, run_scenario
 from track_cosim.vehicle import SYSTEM_NAME
 from cosim.third_party import run_ecos, run_libcosim
+from track_cosim.metrics import settling
 from track_cosim.scenario import scenario_setup
 from track_cosim.vehicle import MOTION
 
@@ -247,21 +248,41 @@ def test_libcosim_and_ecos_agree_with_each_other(brake_steer_runs):
         np.testing.assert_allclose(a.column(name), b.column(name), rtol=1e-9, atol=1e-9, err_msg=name)
 
 
-@pytest.mark.parametrize("master", ["libcosim", "ecos"])
-def test_third_party_master_settles_at_the_scenario_step(master, built_fmus):
-    """At the brake-steer file's own step (0.01 s) the Jacobi masters settle on the same turn.
+LARGE_STEP = 0.05
+"""s: five times the brake-steer file's step."""
+LARGE_STEP_STOP_TIME = 6.0
+"""s: brake-steer settles (track_cosim.metrics.settling, a 2-s window) from about 3.3 s on."""
+REFERENCE_STEP = 1e-4
+SETTLED = ("chassis.u", "chassis.v", "chassis.r")
 
-    Their Jacobi exchange is stable up to about 15 ms in this manoeuvre (from
-    20 ms on the yaw rate ends in an oscillation of 0.2 to 0.5 rad/s peak to
-    peak); the project's Gauss-Seidel master is stable up to 0.1 s.
+
+def _settling(result):
+    c = result.column
+    return settling(c("time"), c("chassis.u"), c("chassis.v"), c("chassis.r"))
+
+
+@pytest.fixture(scope="module")
+def reference_turn(built_fmus):
+    """The own master's brake-steer at 1e-4 s, shortened, recorded every 10 ms: its settled turn."""
+    run = run_scenario("brake-steer", built_fmus[SYSTEM_NAME], step=REFERENCE_STEP, stop_time=LARGE_STEP_STOP_TIME,
+                       outputs=list(SETTLED), output_interval=0.01)
+    reference = _settling(run)
+    assert reference.settled and reference.yaw_rate > 0.5
+    return reference
+
+
+@pytest.mark.parametrize("master", ["libcosim", "ecos"])
+def test_third_party_master_is_stable_at_0_05_s_and_settles_within_1_percent(master, built_fmus, reference_turn):
+    """The Jacobi masters at 0.05 s settle on the own master's 1e-4-s turn within 1 %.
+
+    Before the tracks took the drive torque again at the current sprocket speeds
+    (docs/coupling.md) their Jacobi exchange was stable up to about 15 ms only.
     """
     ssp = built_fmus[SYSTEM_NAME]
-    scenario = load("brake-steer")
-    start_values, inputs = scenario_setup(scenario, ssp, scenario.step)
+    start_values, inputs = scenario_setup(load("brake-steer"), ssp, LARGE_STEP)
     run = {"libcosim": run_libcosim, "ecos": run_ecos}[master]
-    other = run(ssp, start_values, inputs, scenario.stop_time, scenario.step)
-    own = run_scenario(scenario, ssp)
-    r, r_own = other.column("chassis.r"), own.column("chassis.r")
-    last = int(round(0.5 / scenario.step))  # the last 0.5 s
-    assert np.ptp(r[-last:]) <= 1e-3 * abs(r[-1])  # settled, no oscillation
-    assert abs(r[-1] - r_own[-1]) <= TOLERANCE * abs(r_own[-1])
+    other = run(ssp, start_values, inputs, LARGE_STEP_STOP_TIME, LARGE_STEP, SETTLED)
+    assert np.all(np.isfinite(other.rows))
+    turn = _settling(other)
+    assert turn.settled  # no oscillation: the yaw rate changes by less than 0.5 % over the last 2 s
+    assert abs(turn.yaw_rate / reference_turn.yaw_rate - 1.0) <= 0.01

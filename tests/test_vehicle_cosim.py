@@ -11,6 +11,9 @@ from track_fmu.load_distribution import contact_positions
 from track_cosim import cli
 from vehicle_fmus.chassis import ChassisParameters
 from cosim.master import Master
+from cosim.ssp import write_ssp
+from cosim.system import System
+from track_cosim.vehicle import SYSTEMS
 from track_cosim.scenario import Scenario, load, run_scenario
 
 CHASSIS = ChassisParameters()
@@ -109,6 +112,28 @@ def test_the_coupled_system_is_stable_at_every_step(ssp, step):
     assert np.all(np.isfinite(result.rows))
     assert np.max(np.abs(result.column("chassis.r"))) < 1.5
     assert np.max(np.abs(result.column("chassis.u"))) < 10.0
+
+
+# The track inputs by which it takes the drive torque again at the current sprocket speeds (docs/coupling.md).
+_TORQUE_AGAIN = ("dtau_drive_domega_drive", "dtau_drive_domega_other", "omega_drive_ref", "omega_other_ref",
+                 "omega_drive_now", "omega_other_now")
+
+
+@pytest.mark.parametrize("scenario,system,step", [("brake-steer", "TrackedVehicle", 0.01),
+                                                  ("brake-steer", "TrackedVehicle", 0.1),
+                                                  ("speed-hold", "TrackedVehicleWithDriver", 0.1)])
+def test_in_the_own_master_the_drive_torque_s_slopes_change_nothing_bit_for_bit(built_fmus, tmp_path, scenario,
+                                                                               system, step):
+    """The master hands the tracks the speeds the torques were solved for: every correction is 0.0."""
+    full = SYSTEMS[system]
+    without = System(full.instances, [c for c in full.connections if c.input not in _TORQUE_AGAIN])
+    assert len(full.connections) - len(without.connections) == 2 * len(_TORQUE_AGAIN)
+    fmus = {identifier: built_fmus[identifier] for identifier in set(full.instances.values())}
+    plain = write_ssp(tmp_path / f"{system}.ssp", fmus, system, without)
+    a = run_scenario(scenario, built_fmus[system], step=step, stop_time=2.0)
+    b = run_scenario(scenario, plain, step=step, stop_time=2.0)
+    assert a.columns == b.columns and np.max(np.abs(a.column("chassis.r"))) > 0.1
+    assert np.array_equal(a.rows, b.rows)
 
 
 def test_a_failing_fmu_input_stops_the_run_naming_instance_variable_and_time(ssp, tmp_path, capsys):

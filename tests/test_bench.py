@@ -41,3 +41,21 @@ def test_the_hollow_vehicle_has_the_vehicle_s_interface_and_no_physics(built_fmu
     outputs = [k for k, name in enumerate(hollow.columns) if name != "time"]
     assert np.all(hollow.rows[:, outputs] == 0.0)
     assert np.any(real.rows[:, outputs] != 0.0)
+
+
+def test_the_masters_table_compares_every_master_with_the_own_master_s_reference(built_fmus):
+    """cosim_bench.masters --quick: brake-steer in the four masters at 0.01 and 0.05 s against a 1e-3 s run."""
+    from cosim_bench import masters
+
+    measured = masters.measure(built_fmus["TrackedVehicle"].parent, quick=True)
+    table = masters.table(measured).splitlines()
+    assert table[0] == "| master | step [s] | brake-steer |" and len(table) == 2 + 4 * 2 + 1
+    outcome = {(name, step): measured.outcomes[(name, "brake-steer", step)] for name in masters.MASTERS
+               for step in (0.01, 0.05)}
+    for name in ("own", "libcosim", "ecos"):  # stable and within 1 % at both steps
+        assert all(outcome[(name, step)].accurate for step in (0.01, 0.05)), name
+    assert outcome[("libcosim", 0.05)].text == outcome[("ecos", 0.05)].text  # the same Jacobi numbers
+    assert outcome[("jacobi-physical", 0.05)].text.startswith("fails at t = ")  # no step responses: diverges
+    assert not outcome[("jacobi-physical", 0.05)].stable
+    advice = masters.advice(measured).splitlines()
+    assert advice[0] == "- own: up to 0.05 s" and advice[-1] == "- jacobi-physical: none of 0.01, 0.05 s"

@@ -196,8 +196,8 @@ def test_serialized_state_continues_bit_for_bit_in_a_second_instance(identifier,
 
 THIRD_PARTY_STEP = 2.5e-4
 """s.  Both third-party masters are Jacobi, the project's is Gauss-Seidel; their
-difference is first order in the step (1.1 % of the peak yaw rate at 1e-3 s,
-0.6 % at 5e-4 s, 0.3 % here).  Every master is stable at all these steps."""
+difference is first order in the step (0.67 % of the peak yaw rate at 1e-3 s,
+0.37 % at 5e-4 s, 0.20 % here).  Every master is stable at all these steps."""
 THIRD_PARTY_STOP_TIME = 5.0
 """s: the first half of the 10-s manoeuvre (drum stop at 0.44 s, the settled turn
 from about 2 s on), to keep the three runs of 20000 steps within a minute."""

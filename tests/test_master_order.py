@@ -30,7 +30,9 @@ def test_vehicle_wiring_connects_every_input_at_most_once_and_only_known_instanc
     targets = [(c.target, c.input) for c in wires]
     assert len(targets) == len(set(targets))
     assert {c.source for c in wires} | {c.target for c in wires} == set(INSTANCES)
-    assert len(wires) == 2 * (5 + 12 + 2 + 1)
+    # per side: chassis -> track 5, track -> chassis 12, track -> transmission 2, transmission -> track 5 (the
+    # torque, its two slopes and the two speeds it was solved for), tracks -> track 2 (the speeds now)
+    assert len(wires) == 2 * (5 + 12 + 2 + 5 + 2)
 
 
 def test_table_signal_interpolates_holds_and_steps():

@@ -93,7 +93,7 @@ A stationary state stays exact for every step: the increments vanish.
 With the torques the transmission hands over their slopes against the two
 sprocket speeds it solved with, ``S_ij = d(tau_i)/d(omega_dj0)`` (:func:`step`),
 and those speeds (:func:`coupling`), so that a track can take its torque
-again at the sprocket speeds it knows when it starts the step,
+again at the sprocket speeds the drive line steps with,
 ``tau_i + sum_j S_ij (omega_j - omega_j,ref)`` (the linearisation of this
 solve, exact on its brake pieces).  Where the speeds the transmission saw
 are the current ones (a master that sets them before it reads the torques)

@@ -8,8 +8,7 @@ import pytest
 from cosim_bench.bench import InProcess, floor_system, hollow_system
 from cosim_bench.sweep_store import measure, synthetic_records
 from cosim.master import Master
-from track_cosim.scenario import load, run_scenario
-from track_cosim.scenario import scenario_setup
+from track_cosim.scenario import load, run_scenario, scenario_setup
 from track_cosim.sweep import run_point
 from track_cosim.sweep.store import PointStore
 
@@ -65,3 +64,21 @@ def test_the_store_benchmark_stores_rows_shaped_as_a_real_point_s(built_fmus, tm
     assert store.row_schema(real) == store.row_schema(synthetic[0])  # the same columns, types and units
     times = measure(30)  # each way timed once per point, and the stored points read back once
     assert [len(times[key]) for key in ("store", "table", "read")] == [30, 30, 1]
+
+
+def test_the_masters_table_compares_every_master_with_the_own_master_s_reference(built_fmus):
+    """cosim_bench.masters --quick: brake-steer in the four masters at 0.01 and 0.05 s against a 1e-3 s run."""
+    from cosim_bench import masters
+
+    measured = masters.measure(built_fmus["TrackedVehicle"].parent, quick=True)
+    table = masters.table(measured).splitlines()
+    assert table[0] == "| master | step [s] | brake-steer |" and len(table) == 2 + 4 * 2 + 1
+    outcome = {(name, step): measured.outcomes[(name, "brake-steer", step)] for name in masters.MASTERS
+               for step in (0.01, 0.05)}
+    for name in ("own", "libcosim", "ecos"):  # stable and within 1 % at both steps
+        assert all(outcome[(name, step)].accurate for step in (0.01, 0.05)), name
+    assert outcome[("libcosim", 0.05)].text == outcome[("ecos", 0.05)].text  # the same Jacobi numbers
+    assert outcome[("jacobi-physical", 0.05)].text.startswith("fails at t = ")  # no step responses: diverges
+    assert not outcome[("jacobi-physical", 0.05)].stable
+    advice = masters.advice(measured).splitlines()
+    assert advice[0] == "- own: up to 0.05 s" and advice[-1] == "- jacobi-physical: none of 0.01, 0.05 s"

@@ -5,11 +5,13 @@ from __future__ import annotations
 import math
 import random
 
+import numpy as np
 import pytest
 
-from vehicle_fmus.cletrac import (CletracParameters, Inputs, Sprocket, TransmissionState, advance,
-                                  brake_torque, coupled_torques, generalized_forces, shaft_torque, speeds,
-                                  start, step)
+from track_fmu.drive import drive_torque
+from vehicle_fmus.cletrac import (CletracParameters, DriveLine, Inputs, Sprocket, TransmissionState, advance,
+                                  brake_torque, coupled_torques, coupling, generalized_forces, shaft_torque,
+                                  speeds, start, step)
 
 P = CletracParameters()
 STEPS = (1e-4, 1e-3, 1e-2, 0.1)
@@ -276,3 +278,130 @@ def test_held_brake_with_sprockets_on_stiff_ground_is_stable_at_every_step(h):
     assert M_c + M_2 + M_4 + M_5 == pytest.approx(0.0, abs=1e-6 * abs(M_5))  # A.22
     assert (M_2 - M_4) * P.U_p + M_5 == pytest.approx(0.0, abs=1e-6 * abs(M_5))  # A.24
     assert sprockets.omega[0] == pytest.approx(s.omega_shaft_left / P.U_t, rel=1e-4)
+
+
+# ---- the torques' slopes: lag tolerance (docs/coupling.md) ----------------------------------------
+
+# Transmission states of the cases below: (state, M_engine, brake capacities); the sprockets turn at the
+# sprocket-side shaft speeds less 0.2 and 0.1 rad/s, the shafts twisted.
+SLOPE_CASES = {
+    "no brake": (TransmissionState(53.0, 0.0, 0.004, 0.006), 400.0, (0.0, 0.0)),
+    "left drum held": (TransmissionState(40.0, -40.0 + 0.01, 0.01, 0.02), 600.0, (4000.0, 0.0)),
+    "left brake slipping": (TransmissionState(50.0, -10.0, 0.01, 0.03), 600.0, (800.0, 0.0)),
+    "both brakes slipping": (TransmissionState(50.0, 6.0, 0.02, 0.01), 300.0, (500.0, 900.0)),
+}
+
+
+def case_sprockets(state, g=(1e-4, 2e-4), references=(1500.0, 2500.0)):
+    s = speeds(P.U_p, state.omega_c, state.delta)
+    return (Sprocket(s.omega_shaft_left / P.U_t - 0.2, g[0], references[0]),
+            Sprocket(s.omega_shaft_right / P.U_t - 0.1, g[1], references[1]))
+
+
+def case_step(case, left, right, h):
+    state, engine, brakes = SLOPE_CASES[case]
+    return step(P, state, engine, *brakes, left, right, h)
+
+
+@pytest.mark.parametrize("h", [1e-3, 1e-2, 0.1])
+@pytest.mark.parametrize("case", SLOPE_CASES)
+def test_the_slopes_are_the_derivatives_of_the_end_torques_against_the_sprocket_speeds(case, h):
+    """S_ij = d(tau_i)/d(omega_dj0) through the step's own solve: central differences, on the brake pieces."""
+    left, right = case_sprockets(SLOPE_CASES[case][0])
+    result = case_step(case, left, right, h)
+    epsilon = 1e-5  # rad/s: the drums stay on their brake pieces
+    numeric = {}
+    for j, name in ((0, "left"), (1, "right")):
+        ends = []
+        for sign in (1.0, -1.0):
+            moved = [left, right]
+            moved[j] = moved[j]._replace(omega=moved[j].omega + sign * epsilon)
+            ends.append(case_step(case, *moved, h))
+        numeric[name] = [(a - b) / (2 * epsilon) for a, b in zip(ends[0][1:3], ends[1][1:3])]
+    assert result.dtau_left_domega_left == pytest.approx(numeric["left"][0], rel=1e-6)
+    assert result.dtau_right_domega_right == pytest.approx(numeric["right"][1], rel=1e-6)
+    assert result.dtau_cross == pytest.approx(numeric["right"][0], rel=1e-6, abs=1e-9)  # d(tau_L)/d(omega_R)
+    assert result.dtau_cross == pytest.approx(numeric["left"][1], rel=1e-6, abs=1e-9)  # d(tau_R)/d(omega_L)
+    E = P.K_shaft * h + P.c_shaft
+    for own, g in ((result.dtau_left_domega_left, left.admittance), (result.dtau_right_domega_right,
+                                                                     right.admittance)):
+        assert -E / (1.0 + E * g) <= own < 0.0  # the shaft gives way; the drive line takes back part of it
+
+
+def test_before_the_first_step_the_slopes_are_those_of_the_shaft_damper():
+    u = Inputs(500.0, 0.0, 0.0, 13.0, 13.5, 1e-4, 1e-4)
+    handed = coupling(P, start(53.3), u)
+    assert handed[:2] == coupled_torques(P, start(53.3), u)
+    assert handed[2:] == (-P.c_shaft, -P.c_shaft, 0.0, 0.0, 13.0, 13.5)
+    moved = coupling(P, start(53.3), u._replace(omega_drive_left=14.0))
+    assert moved.tau_left - handed.tau_left == pytest.approx(-P.c_shaft, rel=1e-12)
+
+
+@pytest.mark.parametrize("case", SLOPE_CASES)
+def test_taken_again_at_other_sprocket_speeds_the_torques_are_those_the_transmission_would_hand_over(case):
+    """drive_torque with the handed slopes gives coupling's torques at the new speeds (the step is linear in
+    them on its brake pieces; the admittances held)."""
+    state, engine, brakes = SLOPE_CASES[case]
+    left, right = case_sprockets(state)
+    h = 0.05
+    line = DriveLine(*state, left.reference_torque, right.reference_torque, h)
+    seen = Inputs(engine, *brakes, left.omega, right.omega, left.admittance, right.admittance)
+    handed = coupling(P, line, seen)
+    now = seen._replace(omega_drive_left=left.omega + 2e-4, omega_drive_right=right.omega - 3e-4)
+    expected = coupling(P, line, now)
+    for tau, slope, slope_other, omega, ref, other, other_ref, exact in (
+            (handed.tau_left, handed.dtau_left_domega_left, handed.dtau_left_domega_right, now.omega_drive_left,
+             handed.omega_left, now.omega_drive_right, handed.omega_right, expected.tau_left),
+            (handed.tau_right, handed.dtau_right_domega_right, handed.dtau_right_domega_left, now.omega_drive_right,
+             handed.omega_right, now.omega_drive_left, handed.omega_left, expected.tau_right)):
+        assert drive_torque(tau, slope, slope_other, omega, ref, other, other_ref) == pytest.approx(exact, rel=1e-9)
+        assert tau != pytest.approx(exact, rel=1e-9)  # the speeds matter
+
+
+def exchange(drive_line, sprockets, h, duration, jacobi, slopes, M_engine, brake_left):
+    """The transmission and two sprockets coupled through ``coupling``; returns the last torques the sprockets held.
+
+    Gauss-Seidel: the transmission's outputs are made with the sprocket speeds of this communication
+    point.  Jacobi: with those of the last point (every output read before any input is set), while its
+    own step runs with those of this point.  Each sprocket holds ``drive_torque`` of the handed torque with
+    the ``slopes`` (own, other) it applies, at its speeds of the step's start.
+    """
+    seen = sprockets.inputs(M_engine, brake_left, 0.0, h)
+    own, other = slopes
+    for _ in range(round(duration / h)):
+        now = sprockets.inputs(M_engine, brake_left, 0.0, h)
+        handed = coupling(P, drive_line, seen if jacobi else now)
+        drive_line = advance(P, drive_line, now, h)
+        w, w_seen = sprockets.omega, (handed.omega_left, handed.omega_right)
+        held = [drive_torque(tau, s_own if own else 0.0, s_other if other else 0.0, w[i], w_seen[i], w[1 - i],
+                             w_seen[1 - i])
+                for i, (tau, s_own, s_other) in enumerate(
+                    ((handed.tau_left, handed.dtau_left_domega_left, handed.dtau_left_domega_right),
+                     (handed.tau_right, handed.dtau_right_domega_right, handed.dtau_right_domega_left)))]
+        seen = now
+        sprockets.step(held, h)
+    return drive_line, held
+
+
+@pytest.mark.parametrize("h", [0.02, 0.05, 0.1])
+def test_in_a_jacobi_exchange_the_slopes_keep_a_held_brake_turn_stable_and_exact(h):
+    """Sprockets damped by 2000 N m s/rad, the left drum held: with both slopes Jacobi settles where Gauss-Seidel does.
+
+    Gauss-Seidel: the slopes change nothing, bit for bit (the speeds are those the torques were made for).
+    Jacobi, the sprocket speeds one step old: with the torques held as handed over the exchange leaves the
+    stationary state at every one of these steps (torques beyond 1e4 N m, or divergence).
+    """
+    def run(jacobi, slopes):
+        sprockets = Sprockets([40.0 / P.U_t] * 2, damping=(2000.0, 2000.0))
+        with np.errstate(all="ignore"):
+            end, held = exchange(start(40.0), sprockets, h, 20.0, jacobi, slopes, 600.0, 3000.0)
+        return end, held, sprockets.omega
+
+    settled = run(jacobi=False, slopes=(False, False))
+    s = speeds(P.U_p, settled[0].omega_c, settled[0].delta)
+    assert abs(s.omega_brake_left) < P.omega_brake_s  # held
+    assert run(jacobi=False, slopes=(True, True)) == settled
+    _, held, omega = run(jacobi=True, slopes=(True, True))
+    assert omega == pytest.approx(settled[2], rel=1e-9) and held == pytest.approx(settled[1], rel=1e-9)
+    _, unprotected, _ = run(jacobi=True, slopes=(False, False))
+    assert not np.all(np.abs(unprotected) < 1e4)

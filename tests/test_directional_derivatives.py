@@ -307,11 +307,17 @@ def test_every_declared_dependency_is_non_zero_somewhere_and_the_structure_is_de
     (J is 0 wherever no dependency is declared: each point's test.)  The one
     exception is declared: TrackModule's four step derivatives that are 0
     whatever the inputs keep the others' dependencies, so that a master reads
-    a track's coupling outputs together; their J is 0 everywhere.  Every
-    dependency has dependenciesKind "dependent", and the model description
-    says it provides directional derivatives.
+    a track's coupling outputs together; their J is 0 everywhere.  The
+    transmission's torque slopes are piecewise smooth: which brake piece the
+    drive line solves on depends on every input, so they declare every input
+    (a master must set them all before it reads the slopes), while J is
+    non-zero only for the inputs the piece's admittances depend on; for them
+    the declared dependencies hold J's structure.  Every dependency has
+    dependenciesKind "dependent", and the model description says it provides
+    directional derivatives.
     """
     always_zero = {f"d{force}_d{velocity}" for force, velocity in UNCOUPLED}
+    piecewise = {f"dtau_drive_domega_{which}_{side}" for which in ("drive", "other") for side in ("left", "right")}
     non_zero: dict[str, set] = {identifier: set() for identifier in fmu_files}
     for point in POINTS:
         fmu = fmu_files[point.identifier]
@@ -323,8 +329,12 @@ def test_every_declared_dependency_is_non_zero_somewhere_and_the_structure_is_de
         assert md.coSimulation.providesDirectionalDerivative
         real_outputs = {v.name for v in _real(fmu, "output")}
         declared = {key for key in _declared(fmu) if key[0] in real_outputs and key[0] not in always_zero}
-        assert declared == non_zero[identifier], (identifier, sorted(declared - non_zero[identifier]),
-                                                  sorted(non_zero[identifier] - declared))
+        exact = {key for key in declared if key[0] not in piecewise}
+        found = {key for key in non_zero[identifier] if key[0] not in piecewise}
+        assert exact == found, (identifier, sorted(exact - found), sorted(found - exact))
+        assert {key for key in non_zero[identifier] if key[0] in piecewise} <= declared
+        assert all(any(key[0] == name for key in non_zero[identifier])
+                   for name in piecewise if any(key[0] == name for key in declared))
         for unknown in md.outputs:
             assert unknown.dependenciesKind == ["dependent"] * len(unknown.dependencies)
 

@@ -5,7 +5,7 @@ import random
 
 import pytest
 
-from track_fmu.drive import step_derivatives, step_torque_driven
+from track_fmu.drive import drive_torque, step_derivatives, step_torque_driven
 from track_fmu.track import DRIVE_TORQUE, DRIVE_VELOCITY, Track, TrackParameters
 
 G = 58860.0
@@ -161,3 +161,13 @@ def test_step_derivatives_torque_driven_add_the_belt_inertia_when_sliding(track,
     assert derivatives.dFL_dvx == pytest.approx(-damping * belt / (damping + belt), rel=1e-12)
     assert admittance == pytest.approx(1.0 / (track.parameters.J_drive / step + 0.09 * damping), rel=1e-12)
     assert derivatives.dFT_dvy == pytest.approx(-0.6 * G, rel=1e-12)  # lateral: the frozen damper
+
+
+@pytest.mark.parametrize("speeds", [(13.0, 13.0, 20.0, 20.0), (-4.0, -4.0, 1e5, 1e5), (0.0, 0.0, 0.0, 0.0)])
+def test_the_drive_torque_at_the_speeds_it_was_solved_for_is_tau_drive_bit_for_bit(speeds):
+    """A Gauss-Seidel master hands the torque for the current speeds: taking it again changes nothing."""
+    omega, omega_ref, other, other_ref = speeds
+    for tau in (1500.0, -2.5e4, 0.0):
+        assert drive_torque(tau, -7000.0, 1200.0, omega, omega_ref, other, other_ref) == tau
+        assert drive_torque(tau, 0.0, 0.0, omega + 3.0, omega_ref, other - 1.0, other_ref) == tau  # no slopes
+

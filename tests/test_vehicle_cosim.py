@@ -11,6 +11,9 @@ from track_fmu.load_distribution import contact_positions
 from track_cosim import cli
 from vehicle_fmus.chassis import ChassisParameters
 from cosim.master import Master
+from cosim.ssp import write_ssp
+from cosim.system import System
+from track_cosim.vehicle import SYSTEMS
 from track_cosim.scenario import Scenario, load, run_scenario
 
 CHASSIS = ChassisParameters()
@@ -111,6 +114,28 @@ def test_the_coupled_system_is_stable_at_every_step(ssp, step):
     assert np.max(np.abs(result.column("chassis.u"))) < 10.0
 
 
+# The track inputs by which it takes the drive torque again at the current sprocket speeds (docs/coupling.md).
+_TORQUE_AGAIN = ("dtau_drive_domega_drive", "dtau_drive_domega_other", "omega_drive_ref", "omega_other_ref",
+                 "omega_drive_now", "omega_other_now")
+
+
+@pytest.mark.parametrize("scenario,system,step", [("brake-steer", "TrackedVehicle", 0.01),
+                                                  ("brake-steer", "TrackedVehicle", 0.1),
+                                                  ("speed-hold", "TrackedVehicleWithDriver", 0.1)])
+def test_in_the_own_master_the_drive_torque_s_slopes_change_nothing_bit_for_bit(built_fmus, tmp_path, scenario,
+                                                                               system, step):
+    """The master hands the tracks the speeds the torques were solved for: every correction is 0.0."""
+    full = SYSTEMS[system]
+    without = System(full.instances, [c for c in full.connections if c.input not in _TORQUE_AGAIN])
+    assert len(full.connections) - len(without.connections) == 2 * len(_TORQUE_AGAIN)
+    fmus = {identifier: built_fmus[identifier] for identifier in set(full.instances.values())}
+    plain = write_ssp(tmp_path / f"{system}.ssp", fmus, system, without)
+    a = run_scenario(scenario, built_fmus[system], step=step, stop_time=2.0)
+    b = run_scenario(scenario, plain, step=step, stop_time=2.0)
+    assert a.columns == b.columns and np.max(np.abs(a.column("chassis.r"))) > 0.1
+    assert np.array_equal(a.rows, b.rows)
+
+
 def test_a_failing_fmu_input_stops_the_run_naming_instance_variable_and_time(ssp, tmp_path, capsys):
     scenario = tmp_path / "failing.toml"
     scenario.write_text('description = "NaN engine torque at 0.3 s"\nstop_time = 1.0\nstep = 0.01\n'
@@ -144,10 +169,14 @@ def test_runs_on_reset_instances_equal_fresh_runs(ssp):
 
 
 def test_the_master_reads_each_instance_once_and_sets_each_target_once_per_level(built_fmus):
-    """16 FMI calls per step for the vehicle: 4 reads (+2 of Integers), 6 sets, 4 doSteps, no extra record."""
+    """18 FMI calls per step for the vehicle: 4 reads (+2 of Integers), 8 sets, 4 doSteps, no extra record.
+
+    The sets: the tracks (level 0), the chassis, the transmission and each track with the two sprocket
+    speeds (its own connected back, the other track's; level 1), the tracks with the drive torques (level 2).
+    """
     with Master(built_fmus["TrackedVehicle"]) as master:
         reads = [reader.instance.name for level in master._levels for reader in level.readers]
         sets = [(k, setter.target.name) for k, level in enumerate(master._levels) for _, setter in level.setters]
         assert sorted(reads) == sorted(master.instances)  # every instance read once per step ...
         assert master._recorded_late == []  # ... and that read is its record
-        assert len(sets) == len(set(sets)) == 6  # one set per target and level
+        assert len(sets) == len(set(sets)) == 8  # one set per target and level

@@ -10,7 +10,16 @@ section 2 (track frame at C, x forward, y left, z up).
 Drive modes (parameter ``drive_mode``):
 
 - 0, torque-driven (default): ``tau_drive`` drives the belt state
-  ``omega_drive``, integrated implicitly (:mod:`track_fmu.drive`);
+  ``omega_drive``, integrated implicitly (:mod:`track_fmu.drive`); the
+  torque held over a step is ``tau_drive`` taken at the sprocket speeds the
+  drive line steps with, with its slopes against them
+  (``dtau_drive_domega_drive``, ``dtau_drive_domega_other``;
+  ``omega_drive_ref``, ``omega_other_ref`` the speeds it was solved for,
+  ``omega_drive_now``, ``omega_other_now`` those of this communication
+  point: this track's and the other track's ``omega_drive`` as the master
+  hands them on; :func:`track_fmu.drive.drive_torque`, docs/coupling.md),
+  ``tau_drive`` itself with the default slopes 0 (the four speeds matter
+  only with the slopes: wire all six or none);
 - 1, velocity-driven: ``v_belt_cmd`` sets the belt speed.
 
 In both, ``tau_reaction = F_L D_drive/2`` is the ground's torque on the
@@ -43,7 +52,7 @@ from fmu_kit.slave import FmuSlave
 from fmu_kit.variables import INPUT, INTEGER, OUTPUT, PARAMETER, Variable, within
 from pythonfmu import DefaultExperiment
 
-from .drive import step_derivatives, step_torque_driven
+from .drive import drive_torque, step_derivatives, step_torque_driven
 from .partials import KNOWNS, input_derivatives
 from .track import DRIVE_TORQUE, DRIVE_VELOCITY, Track, TrackParameters
 
@@ -68,6 +77,10 @@ MOMENT = 1e10
 """|M_pitch| [N m]: the largest load with a lever of 10 m."""
 TORQUE = 1e9
 """|tau_drive| [N m]."""
+TORQUE_SLOPE = 1e15
+"""|dtau_drive_domega_drive|, |dtau_drive_domega_other| [N m s/rad]: a shaft of 1e12 N m/rad over 1000 s."""
+SPROCKET_SPEED = SPEED / (0.5 * LENGTH[0])
+"""|omega_drive_ref|, |omega_drive_now| ... [rad/s]: the largest belt speed on the smallest sprocket."""
 
 # Which inputs each output depends on directly, for some parameters (the ModelStructure: exactly where
 # fmi2GetDirectionalDerivative may be non-zero).  Torque-driven, the belt speed ends a step solved with the
@@ -129,6 +142,18 @@ VARIABLES = (
              "(x_G = M_pitch/G forward)", "N.m", **within(MOMENT), nominal=_NOMINAL_PITCH_MOMENT),
     Variable("tau_drive", INPUT, "Drive torque on the sprocket (torque-driven mode)", "N.m",
              **within(TORQUE)),
+    Variable("dtau_drive_domega_drive", INPUT, "Slope of tau_drive against this sprocket's speed it was "
+             "solved for (0: tau_drive held; docs/coupling.md)", "N.m.s/rad", **within(TORQUE_SLOPE)),
+    Variable("dtau_drive_domega_other", INPUT, "Slope of tau_drive against the other sprocket's speed it was "
+             "solved for (the other track of the differential)", "N.m.s/rad", **within(TORQUE_SLOPE)),
+    Variable("omega_drive_ref", INPUT, "This sprocket's speed tau_drive was solved for", "rad/s",
+             **within(SPROCKET_SPEED)),
+    Variable("omega_other_ref", INPUT, "The other sprocket's speed tau_drive was solved for", "rad/s",
+             **within(SPROCKET_SPEED)),
+    Variable("omega_drive_now", INPUT, "This sprocket's speed at this communication point as the drive line "
+             "gets it (this track's omega_drive, connected back)", "rad/s", **within(SPROCKET_SPEED)),
+    Variable("omega_other_now", INPUT, "The other sprocket's speed at this communication point (the other "
+             "track's omega_drive)", "rad/s", **within(SPROCKET_SPEED)),
     Variable("v_belt_cmd", INPUT, "Prescribed belt speed (velocity-driven mode)", "m/s",
              **within(SPEED)),
     # outputs
@@ -192,7 +217,9 @@ class TrackModuleSlave(FmuSlave):
         super().__init__(**kwargs)
         vr = self.vr
         self._inputs = tuple(vr[name] for name in ("v_x", "v_y", "omega_z", "G", "M_pitch"))
-        self._tau_drive = vr["tau_drive"]
+        self._drive = tuple(vr[name] for name in ("tau_drive", "dtau_drive_domega_drive", "dtau_drive_domega_other"))
+        self._speeds = tuple(vr[name] for name in ("omega_drive_now", "omega_drive_ref", "omega_other_now",
+                                                   "omega_other_ref"))
         self._v_belt_cmd = vr["v_belt_cmd"]
 
     def build_model(self):
@@ -269,5 +296,8 @@ class TrackModuleSlave(FmuSlave):
         return derivatives
 
     def advance(self, step):
-        """Start a new step: the belt speed now is its start, the drive torque now is held over it."""
-        self.state = BeltStep(self.current("omega_drive"), self.values[self._tau_drive], step, 1)
+        """Start a new step: the belt speed now is its start, the drive torque at the drive line's speeds is held."""
+        values = self.values
+        tau, slope, slope_other = (values[i] for i in self._drive)
+        self.state = BeltStep(self.current("omega_drive"),
+                              drive_torque(tau, slope, slope_other, *(values[i] for i in self._speeds)), step, 1)

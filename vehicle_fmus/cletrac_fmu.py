@@ -20,11 +20,20 @@ the communication point with the inputs just set and the size of the last
 doStep, so that the torque the track holds over the step is the one the
 transmission's implicit step uses; before the first doStep it is the
 spring-damper torque of the start state.  This makes the spring-sprocket loop
-stable at every step, and it means that ``tau_drive_*`` depends directly on
-every input: a master must set all of them (``domega_drive_dtau_drive_*``,
-``M_engine`` and the brakes too) before reading it, as the declared
-dependencies tell a sorting master.  At a change of the step size the output
-was computed for the previous size (first order, like the coupling itself).
+stable at every step in a master that sets the sprocket speeds before it
+reads the torque.  With the torques come their slopes against the two
+sprocket speeds they were solved with, ``dtau_drive_domega_drive_*`` (own
+sprocket) and ``dtau_drive_domega_other_*`` (the other one, through the
+differential), and those speeds, ``omega_drive_ref_*``: a track takes its
+torque again at the sprocket speeds it has when it starts the step, which
+adds nothing in a master that sets the speeds before it reads the torques
+and corrects the one-step-old speeds of a master that reads every output
+before it sets any input (Jacobi; docs/coupling.md).  All of them depend
+directly on every input: a master must set all inputs
+(``domega_drive_dtau_drive_*``, ``M_engine`` and the brakes too) before
+reading them, as the declared dependencies tell a sorting master.  At a
+change of the step size they were computed for the previous size (first
+order, like the coupling itself).
 
 Signs: ``tau_drive_*`` is the torque on the sprocket, positive driving
 forward; ``M_brake_torque_*`` is the brake torque acting, the report's
@@ -48,8 +57,7 @@ from fmu_kit.slave import FmuSlave
 from fmu_kit.variables import INPUT, OUTPUT, PARAMETER, Variable, within
 from pythonfmu import DefaultExperiment
 
-from .cletrac import (CletracParameters, DriveLine, Inputs, advance, brake_torque, coupled_step, coupled_torques,
-                      speeds, start)
+from .cletrac import CletracParameters, DriveLine, Inputs, advance, brake_torque, coupled_step, coupling, speeds, start
 
 _defaults = CletracParameters()
 
@@ -109,6 +117,19 @@ VARIABLES = (
              "value at the step end, backward Euler)", "N.m", depends_on=INPUT_NAMES),
     Variable("tau_drive_right", OUTPUT, "Drive-shaft torque on the right sprocket over the coming step (its "
              "value at the step end, backward Euler)", "N.m", depends_on=INPUT_NAMES),
+) + tuple(
+    Variable(f"dtau_drive_domega_drive_{side}", OUTPUT, f"Slope of tau_drive_{side} against the {side} "
+             f"sprocket speed it was solved with (omega_drive_ref_{side})", "N.m.s/rad", depends_on=INPUT_NAMES)
+    for side in ("left", "right")
+) + tuple(
+    Variable(f"dtau_drive_domega_other_{side}", OUTPUT, f"Slope of tau_drive_{side} against the {other} "
+             f"sprocket speed it was solved with (omega_drive_ref_{other})", "N.m.s/rad", depends_on=INPUT_NAMES)
+    for side, other in (("left", "right"), ("right", "left"))
+) + tuple(
+    Variable(f"omega_drive_ref_{side}", OUTPUT, f"The {side} sprocket speed the torques were solved with "
+             f"(the input omega_drive_{side})", "rad/s", depends_on=(f"omega_drive_{side}",))
+    for side in ("left", "right")
+) + (
     Variable("omega_carrier", OUTPUT, "Carrier speed omega_c", "rad/s"),
     Variable("omega_brake_left", OUTPUT, "Left brake drum speed omega_5", "rad/s"),
     Variable("omega_brake_right", OUTPUT, "Right brake drum speed omega_6", "rad/s"),
@@ -159,8 +180,8 @@ class CletracTransmissionSlave(FmuSlave):
         now = speeds(p.U_p, s.omega_c, s.delta)
         solved = coupled_step(p, s, u)
         self._solved = (s, u, solved)
-        tau_left, tau_right = coupled_torques(p, s, u, solved)
-        return (tau_left, tau_right, s.omega_c, now.omega_brake_left, now.omega_brake_right,
+        handed = coupling(p, s, u, solved)
+        return (*handed, s.omega_c, now.omega_brake_left, now.omega_brake_right,
                 now.omega_shaft_left, now.omega_shaft_right,
                 -brake_torque(u.M_brake_left, now.omega_brake_left, p.omega_brake_s),
                 -brake_torque(u.M_brake_right, now.omega_brake_right, p.omega_brake_s))

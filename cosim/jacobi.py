@@ -20,7 +20,6 @@ no particular system; the caller names the connections.
 
 from __future__ import annotations
 
-import math
 import shutil
 from collections import defaultdict
 from pathlib import Path
@@ -30,16 +29,12 @@ import numpy as np
 from fmpy import extract
 
 from .host import FMICallException, FmuFile, FmuInstance
-from .master import CosimulationError, Result
+from .master import CosimulationError
+from .names import split_name
+from .results import Result
+from .schedule import communication_steps
 from .ssp import read_system
 from .system import Connection
-
-
-def _split(key: str) -> tuple[str, str]:
-    instance, _, variable = key.partition(".")
-    if not instance or not variable:
-        raise KeyError(f"{key!r} is not of the form 'instance.variable'")
-    return instance, variable
 
 
 def run_jacobi(ssp: Path, start_values: dict[str, float], inputs: dict[str, Callable[[float], float]],
@@ -60,11 +55,7 @@ def run_jacobi(ssp: Path, start_values: dict[str, float], inputs: dict[str, Call
         KeyError: a variable that no instance has.
         CosimulationError: an FMU call failed (with the rows recorded before).
     """
-    if not (math.isfinite(step) and step > 0.0):
-        raise ValueError(f"communication step = {step!r} s; it must be a finite number > 0")
-    steps = int(round(stop_time / step))
-    if steps < 1:
-        raise ValueError(f"stop time {stop_time!r} s leaves no step of {step!r} s")
+    steps = communication_steps(stop_time, step)
     system = read_system(Path(ssp))
     dropped = set(dropped)
     unknown = [c for c in dropped if c not in system.connections]
@@ -80,11 +71,11 @@ def run_jacobi(ssp: Path, start_values: dict[str, float], inputs: dict[str, Call
         for name, source in system.components.items():
             instances[name] = files[source].instantiate(name)
         for key in (*start_values, *inputs, *record):
-            owner, variable = _split(key)
+            owner, variable = split_name(key)
             if owner not in instances or variable not in instances[owner].fmu.variables:
                 raise KeyError(f"no variable {key!r} in the system (instances: {', '.join(instances)})")
         for key, value in start_values.items():
-            owner, variable = _split(key)
+            owner, variable = split_name(key)
             instances[owner].set(**{variable: value})
         exchange = _Exchange(instances, wires, record, inputs)
         time = 0.0
@@ -148,7 +139,7 @@ class _Exchange:
         for c in wires:
             reads[c.source].append(c.output)
         for key in record:
-            instance, variable = _split(key)
+            instance, variable = split_name(key)
             reads[instance].append(variable)
         self.reads = {name: list(dict.fromkeys(names)) for name, names in reads.items()}
         self.values: dict[tuple[str, str], float] = {}
@@ -157,9 +148,9 @@ class _Exchange:
             self.sets[c.target].append((c.input, c.source, c.output))
         self.signals = defaultdict(list)  # instance -> [(input, function of time)]
         for key, function in inputs.items():
-            instance, variable = _split(key)
+            instance, variable = split_name(key)
             self.signals[instance].append((variable, function))
-        self.record = [_split(key) for key in record]
+        self.record = [split_name(key) for key in record]
 
     def read(self) -> list[float]:
         """Read every connected and recorded output; return the recorded ones."""

@@ -49,7 +49,7 @@ from fmpy.fmi2 import fmi2Boolean, fmi2Component, fmi2Integer, fmi2Real, fmi2Sta
 
 from .host import FmuFile, FmuInstance, declared_feedthrough
 from .results import Result, match_outputs
-from .schedule import Read, Schedule, make_schedule
+from .schedule import Read, Schedule, communication_steps, make_schedule
 from .ssp import read_system
 
 
@@ -359,11 +359,7 @@ class Master:
         ``keep`` that the system has, at every ``output_interval`` (rounded to
         a whole number of steps; default every step) and at the stop time.
         """
-        if not (math.isfinite(step) and step > 0.0):
-            raise ValueError(f"communication step = {step!r} s; it must be a finite number > 0")
-        steps = int(round((stop_time - start_time) / step))
-        if steps < 1:
-            raise ValueError(f"stop time {stop_time!r} s leaves no step of {step!r} s after {start_time!r} s")
+        steps = communication_steps(stop_time, step, start_time)
         every = max(1, int(round((output_interval or step) / step)))
         self._select(outputs, keep)
         rows: list[list[float]] = []

@@ -1,4 +1,4 @@
-"""Suggestions for a mistyped ``instance.variable`` name, for every error message that names one."""
+"""``instance.variable`` names: split into their parts, and suggestions for a mistyped one."""
 
 from __future__ import annotations
 
@@ -17,3 +17,11 @@ def closest(name: str, candidates: Iterable[str], n: int = 3, variables: bool = 
         same = [k for k in candidates if k.partition(".")[2] in matches and k.startswith(f"{instance}.")]
         close = (same or [k for k in candidates if k.partition(".")[2] in matches])[:n]
     return close
+
+
+def split_name(key: str) -> tuple[str, str]:
+    """``"instance.variable"`` -> ``("instance", "variable")``; KeyError for a name not of that form."""
+    instance, _, variable = key.partition(".")
+    if not instance or not variable:
+        raise KeyError(f"{key!r} is not of the form 'instance.variable'")
+    return instance, variable

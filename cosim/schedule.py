@@ -21,6 +21,7 @@ instance is read for the record after the exchange
 
 from __future__ import annotations
 
+import math
 from collections import defaultdict
 from dataclasses import dataclass
 
@@ -137,3 +138,17 @@ def make_schedule(connections: list[Connection], feedthrough: Feedthrough) -> Sc
         scheduled.append(Level(reads, tuple(sets)))
     return Schedule(tuple(scheduled), tuple(Read(name, tuple(outputs), True) for name, outputs in feedthrough.items()
                                             if name not in recorded_in_levels))
+
+
+def communication_steps(stop_time: float, step: float, start_time: float = 0.0) -> int:
+    """The number of communication steps of length ``step`` from ``start_time`` to ``stop_time``.
+
+    Raises ValueError for a step that is not a finite number > 0 and for a stop
+    time that leaves no step.
+    """
+    if not (math.isfinite(step) and step > 0.0):
+        raise ValueError(f"communication step = {step!r} s; it must be a finite number > 0")
+    steps = int(round((stop_time - start_time) / step))
+    if steps < 1:
+        raise ValueError(f"stop time {stop_time!r} s leaves no step of {step!r} s after {start_time!r} s")
+    return steps

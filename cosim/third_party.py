@@ -29,13 +29,14 @@ initialisation, from ``step`` to ``stop_time``.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Callable, Iterable
 
 import numpy as np
 
+from .names import split_name
 from .results import Result
+from .schedule import communication_steps
 from .ssp import instance_variables
 
 NANOSECONDS_PER_SECOND = 1_000_000_000
@@ -45,22 +46,6 @@ def _integers(ssp: Path) -> set[str]:
     """``"instance.variable"`` of every Integer variable of the system (set as integers)."""
     return {f"{instance}.{v.name}" for instance, variables in instance_variables(ssp).items()
             for v in variables if v.type == "Integer"}
-
-
-def _steps(stop_time: float, step: float) -> int:
-    if not (math.isfinite(step) and step > 0.0):
-        raise ValueError(f"communication step = {step!r} s; it must be a finite number > 0")
-    steps = int(round(stop_time / step))
-    if steps < 1:
-        raise ValueError(f"stop time {stop_time!r} s leaves no step of {step!r} s")
-    return steps
-
-
-def _split(key: str) -> tuple[str, str]:
-    instance, _, variable = key.partition(".")
-    if not instance or not variable:
-        raise KeyError(f"{key!r} is not of the form 'instance.variable'")
-    return instance, variable
 
 
 def run_libcosim(ssp: Path, start_values: dict[str, float], inputs: dict[str, Callable[[float], float]],
@@ -83,7 +68,7 @@ def run_libcosim(ssp: Path, start_values: dict[str, float], inputs: dict[str, Ca
     from libcosimpy.CosimObserver import CosimObserver
     from libcosimpy._internal import get_last_error_message
 
-    steps = _steps(stop_time, step)
+    steps = communication_steps(stop_time, step)
     step_ns = round(step * NANOSECONDS_PER_SECOND)
     if abs(step_ns - step * NANOSECONDS_PER_SECOND) > 1e-6 * step_ns:
         raise ValueError(f"libcosim needs a step of whole nanoseconds, not {step!r} s")
@@ -97,7 +82,7 @@ def run_libcosim(ssp: Path, start_values: dict[str, float], inputs: dict[str, Ca
                   for name, i in index.items()}
 
     def address(key: str) -> tuple[int, int]:
-        instance, variable = _split(key)
+        instance, variable = split_name(key)
         try:
             return index[instance], references[instance][variable]
         except KeyError:
@@ -156,11 +141,11 @@ def run_ecos(ssp: Path, start_values: dict[str, float], inputs: dict[str, Callab
     """
     from ecospy import EcosLib, EcosSimulation
 
-    steps = _steps(stop_time, step)
+    steps = communication_steps(stop_time, step)
     EcosLib.set_log_level("warn")
 
     def name(key: str) -> str:
-        return "::".join(_split(key))
+        return "::".join(split_name(key))
 
     try:
         simulation = EcosSimulation(ssp_path=str(ssp), step_size=step)

@@ -38,36 +38,12 @@
 #include <string.h>
 
 #include "fmi2Functions.h"
+#include "host_common.h"
 
 #define MAX_REFS 256
 #define UNWRITTEN -12345.0
 
-static void logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status,
-                   fmi2String category, fmi2String message, ...)
-{
-    va_list ap;
-    (void)env;
-    (void)instance;
-    (void)category;
-    printf("[log %d] ", (int)status);
-    va_start(ap, message);
-    vprintf(message, ap);
-    va_end(ap);
-    printf("\n");
-    fflush(stdout);
-}
-
 static void *lib;
-
-static void *load(const char *name)
-{
-    void *f = dlsym(lib, name);
-    if (f == NULL) {
-        fprintf(stderr, "missing %s\n", name);
-        exit(1);
-    }
-    return f;
-}
 
 #define FUNCTIONS(X)                                                                     \
     X(Instantiate) X(FreeInstance) X(SetupExperiment) X(EnterInitializationMode)         \
@@ -204,7 +180,7 @@ int main(int argc, char **argv)
         fprintf(stderr, "cannot load %s: %s\n", path, dlerror());
         return 1;
     }
-#define LOAD(name) *(void **)(&f.name) = load("fmi2" #name);
+#define LOAD(name) *(void **)(&f.name) = load_function(lib, "fmi2" #name);
     FUNCTIONS(LOAD)
 #undef LOAD
     c = f.Instantiate("derivatives", fmi2CoSimulation, argv[3], uri, &callbacks, fmi2False,

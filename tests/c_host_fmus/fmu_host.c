@@ -28,21 +28,9 @@
 #include <string.h>
 
 #include "fmi2Functions.h"
+#include "host_common.h"
 
 #define MAX_VARIABLES 256
-
-static void logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status,
-                   fmi2String category, fmi2String message, ...)
-{
-    va_list ap;
-    (void)env;
-    printf("[log %d %s %s] ", (int)status, instance ? instance : "?", category ? category : "");
-    va_start(ap, message);
-    vprintf(message, ap);
-    va_end(ap);
-    printf("\n");
-    fflush(stdout);
-}
 
 #define LOAD(name)                                                          \
     fmi2##name##TYPE *name = (fmi2##name##TYPE *)dlsym(lib, "fmi2" #name); \

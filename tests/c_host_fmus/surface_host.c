@@ -42,31 +42,9 @@
 #include <string.h>
 
 #include "fmi2Functions.h"
-
-static void logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status,
-                   fmi2String category, fmi2String message, ...)
-{
-    va_list ap;
-    (void)env;
-    printf("[log %d %s %s] ", (int)status, instance ? instance : "?", category ? category : "");
-    va_start(ap, message);
-    vprintf(message, ap);
-    va_end(ap);
-    printf("\n");
-    fflush(stdout);
-}
+#include "host_common.h"
 
 static void *lib;
-
-static void *load(const char *name)
-{
-    void *f = dlsym(lib, name);
-    if (f == NULL) {
-        fprintf(stderr, "missing %s\n", name);
-        exit(1);
-    }
-    return f;
-}
 
 /* The FMI functions, looked up once. */
 #define FUNCTIONS(X)                                                                     \
@@ -402,7 +380,7 @@ int main(int argc, char **argv)
         fprintf(stderr, "dlopen failed: %s\n", dlerror());
         return 1;
     }
-#define LOAD(name) *(void **)(&f.name) = load("fmi2" #name);
+#define LOAD(name) *(void **)(&f.name) = load_function(lib, "fmi2" #name);
     FUNCTIONS(LOAD)
 #undef LOAD
     snprintf(uri, sizeof uri, "file://%s/resources", argv[1]);

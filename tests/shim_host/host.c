@@ -16,20 +16,7 @@
 #include <stdlib.h>
 
 #include "fmi2Functions.h"
-
-static void logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status,
-                   fmi2String category, fmi2String message, ...)
-{
-    va_list ap;
-    (void)env;
-    printf("[log %d %s %s] ", (int)status, instance ? instance : "?",
-           category ? category : "");
-    va_start(ap, message);
-    vprintf(message, ap);
-    va_end(ap);
-    printf("\n");
-    fflush(stdout);
-}
+#include "../c_host_fmus/host_common.h"
 
 #define LOAD(name)                                                          \
     fmi2##name##TYPE *name = (fmi2##name##TYPE *)dlsym(lib, "fmi2" #name); \

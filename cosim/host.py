@@ -114,7 +114,8 @@ class FmuInstance:
         """Texts of the messages logged with status error or worse."""
         return [text for status, _, text in self.messages if status >= 3]
 
-    def _refs(self, names, kind):
+    def value_references(self, names, kind: str) -> list[int]:
+        """The value references of the variables ``names``, each of FMI type ``kind`` (TypeError if not)."""
         variables = self.fmu.variables
         refs = []
         for name in names:
@@ -129,7 +130,7 @@ class FmuInstance:
         for kind, setter in (("Real", self.slave.setReal), ("Integer", self.slave.setInteger)):
             names = [n for n in values if self.fmu.variables[n].type == kind]
             if names:
-                setter(self._refs(names, kind), [values[n] for n in names])
+                setter(self.value_references(names, kind), [values[n] for n in names])
 
     def get(self, *names) -> list:
         """Values of Real or Integer variables, in the order of ``names``."""
@@ -138,9 +139,9 @@ class FmuInstance:
         integers = [n for n in names if variables[n].type == "Integer"]
         found = {}
         if reals:
-            found.update(zip(reals, self.slave.getReal(self._refs(reals, "Real"))))
+            found.update(zip(reals, self.slave.getReal(self.value_references(reals, "Real"))))
         if integers:
-            found.update(zip(integers, self.slave.getInteger(self._refs(integers, "Integer"))))
+            found.update(zip(integers, self.slave.getInteger(self.value_references(integers, "Integer"))))
         return [found[n] for n in names]
 
     def initialize(self, start_time: float = 0.0) -> None:

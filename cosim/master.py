@@ -127,7 +127,7 @@ class _Setter:
         self.target, self.wires = target, wires
         self.values = (ctypes.c_double * n)()
         self._set = _c_function(target, "fmi2SetReal")
-        self._arguments = (target.slave.component, (ctypes.c_uint * n)(*target._refs(inputs, "Real")),
+        self._arguments = (target.slave.component, (ctypes.c_uint * n)(*target.value_references(inputs, "Real")),
                            ctypes.c_size_t(n), self.values)
 
     def set(self, values, time: float) -> None:
@@ -156,9 +156,9 @@ class _Reader:
                                                                                                "fmi2GetInteger")
         component = instance.slave.component
         self._real_arguments = (component, (ctypes.c_uint * len(self.real_names))(
-            *instance._refs(self.real_names, "Real")), len(self.real_names), self.reals)
+            *instance.value_references(self.real_names, "Real")), len(self.real_names), self.reals)
         self._integer_arguments = (component, (ctypes.c_uint * len(self.integer_names))(
-            *instance._refs(self.integer_names, "Integer")), len(self.integer_names), self.integers)
+            *instance.value_references(self.integer_names, "Integer")), len(self.integer_names), self.integers)
 
     @classmethod
     def record(cls, instance: FmuInstance, read: Read) -> "_Reader":

@@ -28,8 +28,8 @@ from typing import Callable, Collection, Iterable
 import numpy as np
 from fmpy import extract
 
-from .host import FMICallException, FmuFile, FmuInstance
-from .master import CosimulationError
+from .host import FmuFile, FmuInstance
+from .master import CosimulationError, find_variable, guarded_call
 from .names import split_name
 from .results import Result
 from .schedule import communication_steps
@@ -71,32 +71,30 @@ def run_jacobi(ssp: Path, start_values: dict[str, float], inputs: dict[str, Call
         for name, source in system.components.items():
             instances[name] = files[source].instantiate(name)
         for key in (*start_values, *inputs, *record):
-            owner, variable = split_name(key)
-            if owner not in instances or variable not in instances[owner].fmu.variables:
-                raise KeyError(f"no variable {key!r} in the system (instances: {', '.join(instances)})")
+            find_variable(instances, key)
         for key, value in start_values.items():
-            owner, variable = split_name(key)
-            instances[owner].set(**{variable: value})
+            instance, variable = find_variable(instances, key)
+            guarded_call(instance, "setting start values", [variable], 0.0,
+                         lambda: instance.set(**{variable: value}))
         exchange = _Exchange(instances, wires, record, inputs)
         time = 0.0
         try:
-            for name, instance in instances.items():
-                _call(name, "initialisation", lambda: instance.initialize(0.0))
+            for instance in instances.values():
+                guarded_call(instance, "initialisation", [], time, lambda: instance.initialize(0.0))
             for _ in instances:  # consistent values at t = 0: each exchange carries them one instance on
-                exchange.read()
+                exchange.read(0.0)
                 exchange.set(0.0)
             for k in range(steps):
                 time = k * step
-                rows.append([time] + exchange.read())
+                rows.append([time] + exchange.read(time))
                 exchange.set(time)
-                for name, instance in instances.items():
-                    _call(name, "fmi2DoStep", lambda: instance.step(time, step))
+                for instance in instances.values():
+                    guarded_call(instance, "fmi2DoStep", [], time, lambda: instance.step(time, step))
             time = steps * step
-            rows.append([time] + exchange.read())
-        except _Failed as failed:
-            log = "; ".join(instances[failed.instance].errors()[-3:]) or "no message logged"
-            raise CosimulationError(f"instance {failed.instance}: {failed.call} failed at t = {time:.6g} s: {log} "
-                                    f"[{failed.__cause__}]", _result(record, rows)) from failed.__cause__
+            rows.append([time] + exchange.read(time))
+        except CosimulationError as failure:
+            failure.result = _result(record, rows)
+            raise
     finally:
         for instance in instances.values():
             instance.free()
@@ -112,21 +110,6 @@ def _result(record: list[str], rows: list[list[float]]) -> Result:
 
 def _describe(c: Connection) -> str:
     return f"{c.source}.{c.output} -> {c.target}.{c.input}"
-
-
-class _Failed(Exception):
-    """An FMI call of the stepping loop failed: the instance and the call."""
-
-    def __init__(self, instance: str, call: str):
-        super().__init__(f"{instance}: {call}")
-        self.instance, self.call = instance, call
-
-
-def _call(instance: str, call: str, action):
-    try:
-        return action()
-    except FMICallException as failure:
-        raise _Failed(instance, call) from failure
 
 
 class _Exchange:
@@ -152,10 +135,11 @@ class _Exchange:
             self.signals[instance].append((variable, function))
         self.record = [split_name(key) for key in record]
 
-    def read(self) -> list[float]:
-        """Read every connected and recorded output; return the recorded ones."""
+    def read(self, time: float) -> list[float]:
+        """Read every connected and recorded output at ``time``; return the recorded ones."""
         for name, variables in self.reads.items():
-            read = _call(name, "fmi2GetReal", lambda: self.instances[name].get(*variables))
+            read = guarded_call(self.instances[name], "fmi2GetReal", variables, time,
+                                lambda: self.instances[name].get(*variables))
             self.values.update(zip(((name, v) for v in variables), read))
         return [self.values[key] for key in self.record]
 
@@ -164,4 +148,5 @@ class _Exchange:
         for name in dict.fromkeys([*self.sets, *self.signals]):
             values = {variable: self.values[(source, output)] for variable, source, output in self.sets[name]}
             values.update((variable, float(function(time))) for variable, function in self.signals[name])
-            _call(name, "fmi2SetReal", lambda: self.instances[name].set(**values))
+            guarded_call(self.instances[name], "fmi2SetReal", list(values), time,
+                         lambda: self.instances[name].set(**values))

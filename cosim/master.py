@@ -48,6 +48,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import fmi2Boolean, fmi2Component, fmi2Integer, fmi2Real, fmi2Status, fmi2ValueReference
 
 from .host import FmuFile, FmuInstance, declared_feedthrough
+from .names import split_name
 from .results import Result, match_outputs
 from .schedule import Read, Schedule, communication_steps, make_schedule
 from .ssp import read_system
@@ -100,6 +101,14 @@ def _unit(variable) -> str:
     return variable.unit or (declared.unit if declared is not None and declared.unit else "") or ""
 
 
+def find_variable(instances: dict[str, FmuInstance], key: str) -> tuple[FmuInstance, str]:
+    """The instance and the variable name of ``"instance.variable"``; KeyError if no instance has it."""
+    instance, variable = split_name(key)
+    if instance not in instances or variable not in instances[instance].fmu.variables:
+        raise KeyError(f"no variable {key!r} in the system (instances: {', '.join(instances)})")
+    return instances[instance], variable
+
+
 def _failure(instance: FmuInstance, call: str, variables, time: float, cause: FMICallException
              ) -> CosimulationError:
     """The error of a failed FMI call: instance, call, variables, time and the instance's last logged errors."""
@@ -111,8 +120,9 @@ def _failure(instance: FmuInstance, call: str, variables, time: float, cause: FM
     return error
 
 
-def _call(instance: FmuInstance, call: str, variables, time: float, action):
-    """``action()``, an fmpy call outside the stepping loop; a failed FMI call in it raises CosimulationError."""
+def guarded_call(instance: FmuInstance, call: str, variables, time: float, action):
+    """``action()``, an fmpy call; a failed FMI call in it raises CosimulationError naming instance, call,
+    variables and time (the caller attaches the rows recorded so far)."""
     try:
         return action()
     except FMICallException as failure:
@@ -255,23 +265,18 @@ class Master:
         self._select(None)
 
     # ---- set-up --------------------------------------------------------------
-    def _split(self, key: str) -> tuple[FmuInstance, str]:
-        instance, _, variable = key.partition(".")
-        if instance not in self.instances or variable not in self.instances[instance].fmu.variables:
-            raise KeyError(f"no variable {key!r} in the system (instances: {', '.join(self.instances)})")
-        return self.instances[instance], variable
-
     def set_start_values(self, start_values: dict) -> None:
         """Set parameters and inputs by ``"instance.variable"`` (before :meth:`run`)."""
         for key, value in start_values.items():
-            instance, variable = self._split(key)
-            _call(instance, "setting start values", [variable], 0.0, lambda: instance.set(**{variable: value}))
+            instance, variable = find_variable(self.instances, key)
+            guarded_call(instance, "setting start values", [variable], 0.0,
+                         lambda: instance.set(**{variable: value}))
 
     def set_inputs(self, inputs: dict[str, Callable[[float], float]]) -> None:
         """Replace the input signals (``"instance.variable"`` -> function of time)."""
         grouped = defaultdict(list)
         for key, function in inputs.items():
-            instance, variable = self._split(key)
+            instance, variable = find_variable(self.instances, key)
             grouped[instance.name].append((variable, function))
         self._inputs = [(_Setter(self.instances[name], [v for v, _ in signals], [f"{name}.{v}" for v, _ in signals]),
                          [f for _, f in signals]) for name, signals in grouped.items()]
@@ -284,7 +289,7 @@ class Master:
         FMU; the start values must be set again.
         """
         for instance in self.instances.values():
-            _call(instance, "fmi2Reset", [], 0.0, instance.slave.reset)
+            guarded_call(instance, "fmi2Reset", [], 0.0, instance.slave.reset)
 
     def _executor(self, schedule: Schedule) -> tuple[list[_Level], list[_Reader]]:
         """The readers and setters of each level of ``schedule``, and the readers of the record after it.
@@ -368,7 +373,7 @@ class Master:
         exchange, record = self._exchange, self._record
         try:
             for instance in self.instances.values():
-                _call(instance, "initialisation", [], time, lambda i=instance: i.initialize(start_time))
+                guarded_call(instance, "initialisation", [], time, lambda i=instance: i.initialize(start_time))
             stepping = [(instance, instance.slave.component, _c_function(instance, "fmi2DoStep"))
                         for instance in self.instances.values()]
             for k in range(steps):

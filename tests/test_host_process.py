@@ -15,7 +15,11 @@ Each test runs TrackModule (or the FMU named) in a C host under ``env -i``
 - the host's allocateMemory and freeMemory are never called: NULL ones
   (or every callback NULL) give a working instance, on purpose;
 - ``FMU_KIT_PYTHON`` naming another CPython than the recorded one gives an
-  fmi2Warning that names it.
+  fmi2Warning that names it;
+- under an address-space limit too tight to start (setrlimit RLIMIT_AS before
+  fmi2Instantiate), fmi2Instantiate returns NULL with one message that names
+  the call, the FMU and the instance and says that memory ran out; never a
+  crash.
 """
 
 from __future__ import annotations
@@ -201,3 +205,31 @@ def test_fmu_kit_python_names_the_interpreter_it_chose(hosts, extracted):
     assert _rows(chosen) == _rows(_run_track(hosts, folder, guid))
     same = _run_track(hosts, folder, guid, env={"FMU_KIT_PYTHON": recorded["executable"]})
     assert not [line for line in same.stdout.splitlines() if line.startswith("[log")], same.stdout
+
+
+def test_too_little_memory_to_start_is_one_message_never_a_crash(hosts, extracted):
+    """Address-space limits from 4 to 48 MiB set before fmi2Instantiate: a working instance, or NULL and a message.
+
+    The message of a refused start names the call, the FMU and the instance
+    and says that memory ran out (pythonfmu alone said "Resource temporarily
+    unavailable" without a category, or "[ctor] findClass"; CPython's start
+    aborted the host at 10 MiB).
+    """
+    folder, guid = extracted["TrackModule"]
+    outcomes = {}
+    for mib in range(4, 50, 2):
+        result = subprocess.run(["env", "-i", str(hosts["process"]), "memory", str(folder), "TrackModule", guid,
+                                 str(mib)], capture_output=True, text=True, timeout=120)
+        assert result.returncode == 0, (mib, result.returncode, result.stdout + result.stderr)
+        lines = result.stdout.splitlines()
+        logged = [line for line in lines if line.startswith("[log ")]
+        if "instance created" in lines:
+            assert lines[-1] == "steps 0" and not logged, (mib, result.stdout)
+            outcomes[mib] = "created"
+            continue
+        assert lines[-1] == "instance NULL", (mib, result.stdout)
+        assert len(logged) == 1, (mib, result.stdout)
+        assert logged[0].startswith("[log 3 memory logStatusError] fmi2Instantiate: TrackModule 'memory': out of "
+                                    "memory "), (mib, logged[0])
+        outcomes[mib] = "refused"
+    assert outcomes[4] == "refused" and outcomes[48] == "created", outcomes

@@ -1269,6 +1269,24 @@ static int own_directory(char *dir, size_t size)
     return snprintf(dir, size, "%s", resolved) < (int)size;
 }
 
+/* This FMU's model identifier: the name of this library without ".so"
+   (binaries/linux64/<modelIdentifier>.so), "?" if it cannot be told. */
+static void own_identifier(char *identifier, size_t size)
+{
+    Dl_info info;
+    const char *name, *slash;
+    size_t length;
+    snprintf(identifier, size, "?");
+    if (dladdr((void *)&own_identifier, &info) == 0 || info.dli_fname == NULL)
+        return;
+    slash = strrchr(info.dli_fname, '/');
+    name = slash ? slash + 1 : info.dli_fname;
+    length = strlen(name);
+    if (length > 3 && strcmp(name + length - 3, ".so") == 0)
+        length -= 3;
+    snprintf(identifier, size, "%.*s", (int)length, name);
+}
+
 static int hex_value(char ch)
 {
     if (ch >= '0' && ch <= '9') return ch - '0';
@@ -1370,16 +1388,18 @@ static void unlock_load_lock_in_child(void)
 
 /* Makes the Python C-API available through the process-wide start-up of
    libfmukit-python (fmukit_python.c: the process's own Python, or an
-   isolated CPython found for this FMU).  Logs what it says: why not (and
-   returns 0), or a warning. */
+   isolated CPython found for this FMU).  Logs what it says: why not, naming
+   the FMU and the instance (and returns 0), or a warning. */
 static int ensure_python(const fmi2CallbackFunctions *functions, const char *instance,
                          const char *resources)
 {
-    char message[8192];
+    char message[8192], identifier[256];
     fmukit_python_ensure_v1_type *ensure = start_library(message, sizeof message);
     int result = ensure != NULL ? ensure(resources, message, sizeof message) : FMUKIT_PYTHON_FAILED;
     if (result == FMUKIT_PYTHON_FAILED) {
-        host_log(functions, instance, fmi2Error, "fmi2Instantiate: %s", message);
+        own_identifier(identifier, sizeof identifier);
+        host_log(functions, instance, fmi2Error, "fmi2Instantiate: %s '%s': %s", identifier,
+                 instance, message);
         return 0;
     }
     if (result == FMUKIT_PYTHON_WARNING)

@@ -46,6 +46,14 @@
  *     environment; debug and free-threaded builds and builds without a
  *     shared libpython are passed over.
  *
+ * Memory: under an address-space limit (setrlimit RLIMIT_AS) the start
+ * could end anywhere, in CPython's own start-up even (which aborts the
+ * process when an allocation fails).  So before starting an interpreter the
+ * library checks that the limit leaves START_ADDRESS_SPACE_MIB beyond what
+ * the process maps: about what CPython 3.11 and a first TrackModule instance
+ * map (31 MiB measured), with a margin; if not, the start fails at once with
+ * a message that says memory ran out and gives both figures.
+ *
  * With another minor version than the build's, Python does not load the
  * bundled compiled modules (their file names carry the version) and runs
  * their pure-Python sources instead: the same results, slower; a warning
@@ -87,6 +95,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/resource.h>
 #include <sys/stat.h>
 #include <sys/wait.h>
 #include <time.h>
@@ -99,6 +108,7 @@
 #define NEWEST_MINOR      20 /* the newest python3.Y name looked for */
 #define PROBE_TIMEOUT_MS  10000
 #define WAIT_FOR_SITE_S   30
+#define START_ADDRESS_SPACE_MIB 40 /* see "Memory" in the top comment */
 
 static pthread_mutex_t start_lock = PTHREAD_MUTEX_INITIALIZER;
 static int python_ready; /* set once, under start_lock */
@@ -623,6 +633,31 @@ static int wait_until_usable(char *message, size_t size)
     return 0;
 }
 
+/* 1 if the process's address-space limit leaves room to start `what` (see
+   "Memory" in the top comment), else 0 with the figures in `message`. */
+static int room_to_start(const char *what, char *message, size_t size)
+{
+    struct rlimit limit;
+    unsigned long long mapped = 0, left;
+    FILE *statm;
+    if (getrlimit(RLIMIT_AS, &limit) != 0 || limit.rlim_cur == RLIM_INFINITY)
+        return 1;
+    if ((statm = fopen("/proc/self/statm", "r")) == NULL)
+        return 1;
+    if (fscanf(statm, "%llu", &mapped) != 1)
+        mapped = 0;
+    fclose(statm);
+    mapped *= (unsigned long long)sysconf(_SC_PAGESIZE);
+    left = limit.rlim_cur > mapped ? limit.rlim_cur - mapped : 0;
+    if (left >= (unsigned long long)START_ADDRESS_SPACE_MIB << 20)
+        return 1;
+    snprintf(message, size, "out of memory starting the Python interpreter %s: the process's "
+             "address-space limit (RLIMIT_AS, %llu MiB) leaves %llu MiB, and starting it with a "
+             "first instance maps about %d MiB", what, (unsigned long long)limit.rlim_cur >> 20,
+             left >> 20, START_ADDRESS_SPACE_MIB);
+    return 0;
+}
+
 static int start_python(const char *resources, char *message, size_t size)
 {
     int (*is_initialized)(void);
@@ -634,12 +669,13 @@ static int start_python(const char *resources, char *message, size_t size)
     if (is_initialized != NULL) {
         if (is_initialized())
             return wait_until_usable(message, size) ? FMUKIT_PYTHON_READY : FMUKIT_PYTHON_FAILED;
-        return initialize(RTLD_DEFAULT, NULL, message, size) ? FMUKIT_PYTHON_READY
-                                                             : FMUKIT_PYTHON_FAILED;
+        return room_to_start("of the process", message, size)
+                       && initialize(RTLD_DEFAULT, NULL, message, size)
+                   ? FMUKIT_PYTHON_READY : FMUKIT_PYTHON_FAILED;
     }
     chosen = choose_python(resources, &rt, message, size);
-    if (chosen == FMUKIT_PYTHON_FAILED)
-        return chosen;
+    if (chosen == FMUKIT_PYTHON_FAILED || !room_to_start(rt.executable, message, size))
+        return FMUKIT_PYTHON_FAILED;
     lib = dlopen(rt.libpython, RTLD_NOW | RTLD_GLOBAL);
     if (lib == NULL) {
         snprintf(message, size, "cannot load %s: %s", rt.libpython, dlerror());

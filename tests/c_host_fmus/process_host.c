@@ -16,6 +16,10 @@
  *                          on that instance under alarm(20) and prints
  *                          "child: status <s> value <v>" (a hang ends it by
  *                          SIGALRM: exit status 142 in the parent's report)
+ *   memory <MiB>           sets the address-space limit (setrlimit RLIMIT_AS)
+ *                          to <MiB>, then fmi2Instantiate, and when that
+ *                          gives an instance, 5 steps; prints "instance
+ *                          NULL" or "instance created" and "steps <status>"
  *   callbacks <which>      fmi2Instantiate with the callbacks changed as
  *                          <which> says (no-allocate, no-free, all-null,
  *                          null-struct, or trapping: an allocateMemory and
@@ -33,6 +37,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/resource.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -61,6 +66,48 @@ static long resident_bytes(void)
         resident = -1;
     fclose(statm);
     return resident * sysconf(_SC_PAGESIZE);
+}
+
+static int limit_address_space(long bytes)
+{
+    struct rlimit limit = {(rlim_t)bytes, (rlim_t)bytes};
+    if (setrlimit(RLIMIT_AS, &limit) != 0) {
+        perror("setrlimit");
+        return 0;
+    }
+    return 1;
+}
+
+static fmi2Component instance_or_null(const char *name)
+{
+    fmi2Component c = Instantiate(name, fmi2CoSimulation, guid, uri, &callbacks, fmi2False,
+                                  fmi2False);
+    printf(c == NULL ? "instance NULL\n" : "instance created\n");
+    fflush(stdout);
+    return c;
+}
+
+/* fmi2Instantiate under an address-space limit of `mib` MiB, then 5 steps. */
+static int under_limit(long mib)
+{
+    fmi2Component c;
+    fmi2Status status = fmi2OK;
+    int k;
+    if (!limit_address_space(mib << 20))
+        return 1;
+    c = instance_or_null("memory");
+    if (c == NULL)
+        return 0;
+    status = SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2False, 0.0);
+    if (status <= fmi2Warning)
+        status = EnterInitializationMode(c);
+    if (status <= fmi2Warning)
+        status = ExitInitializationMode(c);
+    for (k = 0; k < 5 && status <= fmi2Warning; k++)
+        status = DoStep(c, k * 1e-3, 1e-3, fmi2True);
+    printf("steps %d\n", (int)status);
+    FreeInstance(c);
+    return 0;
 }
 
 static int cycle(long count)
@@ -214,6 +261,8 @@ int main(int argc, char **argv)
     }
     if (strcmp(argv[1], "fork") == 0 && argc == 6)
         return fork_while_stepping((fmi2ValueReference)strtoul(argv[5], NULL, 10));
+    if (strcmp(argv[1], "memory") == 0 && argc == 6)
+        return under_limit(strtol(argv[5], NULL, 10));
     if (strcmp(argv[1], "callbacks") == 0 && argc == 6)
         return instantiate_with(argv[5]);
     fprintf(stderr, "bad arguments\n");

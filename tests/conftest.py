@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -68,3 +69,20 @@ def compile_c_host(tmp_path_factory):
         return exe
 
     return compile_host
+
+
+@pytest.fixture(scope="session")
+def other_python():
+    """``other_python(minor)``: ``.venv-<minor>/bin/python``, pyenv's shared-library CPython <minor> with fmpy,
+    numpy and scipy (``scripts/setup.sh test`` makes it), or a skip that says why it is not there."""
+    def find(minor: str) -> Path:
+        python = ROOT / f".venv-{minor}" / "bin" / "python"
+        if python.is_file():
+            return python
+        pyenv = shutil.which("pyenv")
+        root = subprocess.run([pyenv, "root"], capture_output=True, text=True).stdout.strip() if pyenv else ""
+        if not root or not list(Path(root, "versions").glob(f"{minor}.*")):
+            pytest.skip(f"no CPython {minor} here (pyenv has none): nothing to compare with 3.11")
+        pytest.skip(f"pyenv has CPython {minor} but there is no {python.parent.parent.name}: run scripts/setup.sh test")
+
+    return find

@@ -160,14 +160,21 @@ def test_instances_come_and_go_without_leaving_a_class_or_a_path_in_fmpy(extract
     assert first.strip("( )") == last.strip("( )\n"), result.stdout
 
 
-def test_a_child_forked_while_another_thread_steps_goes_on(hosts, extracted):
-    """fork() while a thread is inside fmi2DoStep: the child's fmi2GetReal answers at once, 10 runs in 10."""
+@pytest.mark.parametrize("minor", ["recorded", "3.12", "3.13"])
+def test_a_child_forked_while_another_thread_steps_goes_on(hosts, extracted, other_python, minor):
+    """fork() while a thread is inside fmi2DoStep: the child's fmi2GetReal answers at once, 10 runs in 10.
+
+    On the recorded interpreter (3.11) and on pyenv's CPython 3.12 and 3.13,
+    chosen with ``FMU_KIT_PYTHON`` (each has its own PyOS_AfterFork_Child).
+    """
     folder, guid = extracted["TrackModule"]
     vr = str(_variables(folder)["F_L"].valueReference)
+    chosen = [] if minor == "recorded" else [f"FMU_KIT_PYTHON={other_python(minor).resolve()}"]
     for run in range(10):
-        result = subprocess.run(["env", "-i", str(hosts["process"]), "fork", str(folder), "TrackModule", guid, vr],
-                                capture_output=True, text=True, timeout=120)
+        result = subprocess.run(["env", "-i", *chosen, str(hosts["process"]), "fork", str(folder), "TrackModule",
+                                 guid, vr], capture_output=True, text=True, timeout=120)
         assert result.returncode == 0, result.stdout + result.stderr
+        assert chosen == [] or f"(CPython {minor})" in result.stdout, result.stdout
         lines = result.stdout.splitlines()
         assert "child: exit status 0" in lines, (run, result.stdout, result.stderr)
         assert any(line.startswith("child: status 0 value ") for line in lines), (run, result.stdout)

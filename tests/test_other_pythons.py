@@ -18,7 +18,6 @@ results bit for bit:
 
 from __future__ import annotations
 
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -30,18 +29,6 @@ pytestmark = pytest.mark.slow  # subprocesses in other interpreters: not in the 
 
 ROOT = Path(__file__).resolve().parents[1]
 OTHER_MINORS = ("3.12", "3.13")
-
-
-def _other_python(minor: str) -> Path:
-    """``.venv-<minor>/bin/python``, or a skip that says why it is not there."""
-    python = ROOT / f".venv-{minor}" / "bin" / "python"
-    if python.is_file():
-        return python
-    pyenv = shutil.which("pyenv")
-    root = subprocess.run([pyenv, "root"], capture_output=True, text=True).stdout.strip() if pyenv else ""
-    if not root or not list(Path(root, "versions").glob(f"{minor}.*")):
-        pytest.skip(f"no CPython {minor} here (pyenv has none): nothing to compare with 3.11")
-    pytest.skip(f"pyenv has CPython {minor} but there is no {python.parent.parent.name}: run scripts/setup.sh test")
 
 
 _SIMULATE = """
@@ -86,9 +73,9 @@ def fmus_on_311(built_fmus, tmp_path_factory) -> tuple[Path, list[str], Path]:
 
 
 @pytest.mark.parametrize("minor", OTHER_MINORS)
-def test_fmus_under_fmpy_give_the_bits_of_311(minor, fmus_on_311, tmp_path):
+def test_fmus_under_fmpy_give_the_bits_of_311(minor, fmus_on_311, tmp_path, other_python):
     """Each FMU under fmpy on CPython 3.X: every output at every point bit-identical to 3.11."""
-    python = _other_python(minor)
+    python = other_python(minor)
     folder, identifiers, reference = fmus_on_311
     assert identifiers, "no FMU with cross-check files"
     assert _run(python, _SIMULATE, str(folder), str(tmp_path), *identifiers).strip() == str(
@@ -100,7 +87,7 @@ def test_fmus_under_fmpy_give_the_bits_of_311(minor, fmus_on_311, tmp_path):
 
 
 @pytest.mark.parametrize("minor", OTHER_MINORS)
-def test_brake_steer_torques_give_the_bits_of_311(minor):
+def test_brake_steer_torques_give_the_bits_of_311(minor, other_python):
     """The stationary torques of the brake-steer scenario: the same bits on 3.X as on 3.11."""
-    python = _other_python(minor)
+    python = other_python(minor)
     assert _run(python, _TORQUES, str(ROOT)) == _run(sys.executable, _TORQUES, str(ROOT))

@@ -40,6 +40,37 @@ def track_fmu(fmu_files):
     return fmu_files["TrackModule"]
 
 
+class _Made(dict):
+    """A dict that makes the value of a key on its first look-up: ``make(key)``."""
+
+    def __init__(self, make):
+        super().__init__()
+        self._make = make
+
+    def __missing__(self, key):
+        value = self[key] = self._make(key)
+        return value
+
+
+@pytest.fixture(scope="session")
+def extracted(built_fmus, tmp_path_factory) -> dict[str, tuple[Path, str]]:
+    """``extracted[identifier]``: that built FMU extracted into a folder of its own, once: (folder, guid)."""
+    def extract(identifier: str) -> tuple[Path, str]:
+        with FmuFile(built_fmus[identifier]) as fmu:
+            folder = tmp_path_factory.mktemp(identifier) / identifier
+            shutil.copytree(fmu.unzip_dir, folder)
+            return folder, fmu.model_description.guid
+
+    return _Made(extract)
+
+
+@pytest.fixture(scope="session")
+def hosts(compile_c_host) -> dict[str, Path]:
+    """``hosts[name]``: the C host ``tests/c_host_fmus/<name>_host.c`` (``fmu``, ``threads``, ``process``, ...),
+    compiled once (with libpthread)."""
+    return _Made(lambda name: compile_c_host(ROOT / "tests" / "c_host_fmus" / f"{name}_host.c", "-lpthread"))
+
+
 @pytest.fixture
 def instantiate():
     """``instantiate(fmu, name, **start_values)``: an instance of an FmuFile, freed after the test."""

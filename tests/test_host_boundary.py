@@ -31,31 +31,11 @@ import pytest
 from fmpy import read_model_description
 
 from fmu_build import shim
-from cosim.host import FmuFile
 
 pytestmark = pytest.mark.slow  # long runs, subprocesses or third-party tools: not in the quick run
 
 HOSTS = Path(__file__).resolve().parent / "c_host_fmus"
 STEPS = 5
-
-
-@pytest.fixture(scope="module")
-def hosts(compile_c_host) -> dict[str, Path]:
-    """The C hosts: ``fmu_host`` (one FMU, N steps) and ``threads_host`` (several FMUs at once)."""
-    return {"fmu": compile_c_host(HOSTS / "fmu_host.c"),
-            "threads": compile_c_host(HOSTS / "threads_host.c", "-lpthread")}
-
-
-@pytest.fixture(scope="module")
-def extracted(built_fmus, tmp_path_factory) -> dict[str, tuple[Path, str]]:
-    """TrackModule and Chassis extracted into folders of their own: {identifier: (folder, guid)}."""
-    found = {}
-    for identifier in ("TrackModule", "Chassis"):
-        with FmuFile(built_fmus[identifier]) as fmu:
-            folder = tmp_path_factory.mktemp(identifier) / identifier
-            shutil.copytree(fmu.unzip_dir, folder)
-            found[identifier] = folder, fmu.model_description.guid
-    return found
 
 
 def _variables(folder: Path) -> dict:

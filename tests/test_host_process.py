@@ -24,7 +24,6 @@ Each test runs TrackModule (or the FMU named) in a C host under ``env -i``
 
 from __future__ import annotations
 
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -34,31 +33,10 @@ import pytest
 from fmpy import read_model_description
 
 from fmu_build import shim
-from cosim.host import FmuFile
 
 pytestmark = pytest.mark.slow  # subprocesses and C hosts: not in the quick run
 
-HOSTS = Path(__file__).resolve().parent / "c_host_fmus"
 STEPS = 5
-
-
-@pytest.fixture(scope="module")
-def hosts(compile_c_host) -> dict[str, Path]:
-    """The C hosts of tests/c_host_fmus this file uses."""
-    return {"fmu": compile_c_host(HOSTS / "fmu_host.c"),
-            "process": compile_c_host(HOSTS / "process_host.c", "-lpthread")}
-
-
-@pytest.fixture(scope="module")
-def extracted(built_fmus, tmp_path_factory) -> dict[str, tuple[Path, str]]:
-    """TrackModule extracted into a folder of its own: {identifier: (folder, guid)}."""
-    found = {}
-    for identifier in ("TrackModule",):
-        with FmuFile(built_fmus[identifier]) as fmu:
-            folder = tmp_path_factory.mktemp(identifier) / identifier
-            shutil.copytree(fmu.unzip_dir, folder)
-            found[identifier] = folder, fmu.model_description.guid
-    return found
 
 
 def _variables(folder: Path) -> dict:

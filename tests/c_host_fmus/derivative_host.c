@@ -45,17 +45,6 @@
 
 static void *lib;
 
-#define FUNCTIONS(X)                                                                     \
-    X(Instantiate) X(FreeInstance) X(SetupExperiment) X(EnterInitializationMode)         \
-    X(ExitInitializationMode) X(Terminate) X(SetReal) X(SetInteger) X(DoStep)            \
-    X(GetDirectionalDerivative)
-
-static struct {
-#define DECLARE(name) fmi2##name##TYPE *name;
-    FUNCTIONS(DECLARE)
-#undef DECLARE
-} f;
-
 /* Comma-separated value references into refs; returns how many. */
 static size_t parse_refs(const char *text, fmi2ValueReference refs[])
 {
@@ -180,9 +169,7 @@ int main(int argc, char **argv)
         fprintf(stderr, "cannot load %s: %s\n", path, dlerror());
         return 1;
     }
-#define LOAD(name) *(void **)(&f.name) = load_function(lib, "fmi2" #name);
-    FUNCTIONS(LOAD)
-#undef LOAD
+    load_functions(lib);
     c = f.Instantiate("derivatives", fmi2CoSimulation, argv[3], uri, &callbacks, fmi2False,
                       fmi2False);
     if (c == NULL)

@@ -52,22 +52,6 @@
 #define MAX_VALUES 256
 #define UNWRITTEN -12345.0
 
-#define FUNCTIONS(X)                                                                     \
-    X(Instantiate) X(FreeInstance) X(SetupExperiment) X(EnterInitializationMode)         \
-    X(ExitInitializationMode) X(Terminate) X(Reset) X(GetReal) X(SetReal) X(SetInteger)  \
-    X(GetFMUstate) X(SetFMUstate) X(FreeFMUstate) X(SerializedFMUstateSize)              \
-    X(SerializeFMUstate) X(DeSerializeFMUstate) X(SetRealInputDerivatives) X(DoStep)     \
-    X(GetRealStatus) X(SetTime) X(SetContinuousStates) X(GetDerivatives)                 \
-    X(GetEventIndicators) X(GetContinuousStates) X(GetNominalsOfContinuousStates)        \
-    X(EnterEventMode) X(NewDiscreteStates) X(EnterContinuousTimeMode)                    \
-    X(CompletedIntegratorStep)
-
-static struct {
-#define DECLARE(name) fmi2##name##TYPE *name;
-    FUNCTIONS(DECLARE)
-#undef DECLARE
-} f;
-
 static const char *guid;
 static char uri[PATH_MAX + 16];
 static const fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
@@ -491,9 +475,7 @@ int main(int argc, char **argv)
         fprintf(stderr, "cannot load %s: %s\n", path, dlerror());
         return 1;
     }
-#define LOAD(name) *(void **)(&f.name) = load_function(lib, "fmi2" #name);
-    FUNCTIONS(LOAD)
-#undef LOAD
+    load_functions(lib);
     if (strcmp(argv[6], "run") == 0) {
         result = run(argc - 7, argv + 7);
     } else if (strcmp(argv[6], "refusals") == 0) {

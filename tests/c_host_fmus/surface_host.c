@@ -69,24 +69,6 @@
 
 static void *lib;
 
-/* The FMI functions, looked up once. */
-#define FUNCTIONS(X)                                                                     \
-    X(Instantiate) X(FreeInstance) X(SetupExperiment) X(EnterInitializationMode)         \
-    X(ExitInitializationMode) X(Terminate) X(SetDebugLogging) X(GetReal) X(SetReal)      \
-    X(GetInteger) X(SetInteger) X(GetBoolean) X(SetBoolean) X(GetString) X(SetString)    \
-    X(GetFMUstate) X(SetFMUstate) X(FreeFMUstate) X(SerializedFMUstateSize)              \
-    X(SerializeFMUstate) X(DeSerializeFMUstate) X(GetDirectionalDerivative)              \
-    X(SetRealInputDerivatives) X(GetRealOutputDerivatives) X(DoStep) X(GetStatus)        \
-    X(GetRealStatus) X(GetIntegerStatus) X(GetBooleanStatus) X(GetStringStatus)          \
-    X(NewDiscreteStates) X(CompletedIntegratorStep) X(GetDerivatives)                    \
-    X(SetContinuousStates)
-
-static struct {
-#define DECLARE(name) fmi2##name##TYPE *name;
-    FUNCTIONS(DECLARE)
-#undef DECLARE
-} f;
-
 static const char *guid;
 static char uri[PATH_MAX + 16];
 static const fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
@@ -607,9 +589,7 @@ int main(int argc, char **argv)
         fprintf(stderr, "dlopen failed: %s\n", dlerror());
         return 1;
     }
-#define LOAD(name) *(void **)(&f.name) = load_function(lib, "fmi2" #name);
-    FUNCTIONS(LOAD)
-#undef LOAD
+    load_functions(lib);
     snprintf(uri, sizeof uri, "file://%s/resources", argv[1]);
 
     if (strcmp(scenario, "instantiate") == 0 && argc > 5) {

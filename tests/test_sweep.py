@@ -14,7 +14,7 @@ import psutil
 import pyarrow.dataset
 import pyarrow.parquet as pq
 import pytest
-from distributed import Client
+from distributed import Client, get_task_stream
 
 from track_cosim import cli
 from track_cosim.scenario import load
@@ -254,6 +254,22 @@ def test_a_failing_point_is_recorded_with_its_error_and_the_sweep_goes_on(ssp, c
                           ("tracks.mu_T=0.6,-1", "outside its range")):  # refused before any point runs
         with pytest.raises(ValueError, match=refused):
             run_sweep("straight", [parse_axis(axis)], ssp, tmp_path, client=client, progress=False)
+
+
+def test_the_critical_speed_of_the_map_is_computed_on_the_cluster_beside_the_points(ssp, cluster, tmp_path):
+    """The stability map's critical speed is a task of the cluster that starts before the last point ends,
+    not a computation after the last point (which made a small sweep wait seconds to exit)."""
+    _, client = cluster
+    with get_task_stream(client) as stream:
+        report = run_sweep("brake-steer", [parse_axis("speed=3,4")], ssp, tmp_path, fixed={"stop_time": 1.0},
+                           client=client, progress=False)
+    assert report.ran == 2 and (tmp_path / "stability_map.png").is_file()
+    computed = {task["key"]: [part for part in task["startstops"] if part["action"] == "compute"][0]
+                for task in stream.data}
+    limits = [times for key, times in computed.items() if str(key).startswith("sweep-limit-")]
+    points = [times for key, times in computed.items() if str(key).startswith("sweep-point-")]
+    assert len(limits) == 1 and len(points) == 2, sorted(map(str, computed))
+    assert limits[0]["start"] < max(times["stop"] for times in points)
 
 
 def test_an_interrupted_sweep_resumes_with_the_points_left(ssp, cluster, tmp_path):

@@ -32,20 +32,28 @@ def plot_axes(axes: list[Axis]) -> tuple[str | None, str | None]:
     return (names + [None, None])[0], (names + [None, None])[1]
 
 
-def critical_speeds(rows: list[dict], y: str | None, names: list[str], scenario: Scenario) -> dict[float, float]:
-    """The critical speed of the full-brake turn at each value of ``y`` (0.0 without a ``y``) [m/s]:
-    of the vehicle of the first row at that value (``names`` are the point's values in a row);
-    NaN where the stationary solver finds no turn."""
-    limits = {}
-    for row in rows:
-        level = row[y] if y else 0.0
-        if level in limits:
-            continue
-        try:
-            limits[level] = critical_speed(vehicle_overrides(scenario, {k: row[k] for k in names}))
-        except (stationary.NoStationaryTurn, ValueError):
-            limits[level] = math.nan
-    return limits
+def limit_levels(points: list[dict], axes: list[Axis], scenario: Scenario) -> dict[float, dict]:
+    """The vehicle at each value of the map's y (0.0 without a y) whose critical speed the stability map
+    draws, of the first point at that value: {value: its ``instance.variable`` overrides}; empty when the
+    map draws none (speed is not its x, or the scenario is not a brake-steer one)."""
+    x, y = plot_axes(axes)
+    if x != "speed" or not scenario.brake_steer:
+        return {}
+    levels: dict[float, dict] = {}
+    for point in points:
+        level = point[y] if y else 0.0
+        if level not in levels:
+            levels[level] = vehicle_overrides(scenario, point)
+    return levels
+
+
+def critical_speed_or_nan(overrides: dict) -> float:
+    """:func:`track_cosim.sweep.point.critical_speed` of that vehicle [m/s]; NaN where the stationary
+    solver finds no turn."""
+    try:
+        return critical_speed(overrides)
+    except (stationary.NoStationaryTurn, ValueError):
+        return math.nan
 
 
 def axis_labels(names: list[str], scenario: Scenario) -> dict[str, str]:
@@ -67,15 +75,22 @@ def axis_labels(names: list[str], scenario: Scenario) -> dict[str, str]:
     return labels
 
 
-def draw(rows: list[dict], axes: list[Axis], names: list[str], scenario: Scenario, out: Path) -> list[Path]:
+def draw(rows: list[dict], axes: list[Axis], names: list[str], scenario: Scenario, out: Path,
+         known: dict[float, float] | None = None) -> list[Path]:
     """The stability map and the family overlays of ``rows`` (the grid's points stored in ``out``).
 
     The map's title counts the co-simulations run; points skipped without one
-    (``--above-critical skip``: no stationary turn) are counted apart."""
+    (``--above-critical skip``: no stationary turn) are counted apart.  The
+    critical speeds it draws (:func:`limit_levels`) are taken from ``known``
+    ({value of y: critical speed}, computed while the points ran) where it
+    has them, else computed here."""
     x, y = plot_axes(axes)
     if x is None or not rows:
         return []
-    limits = critical_speeds(rows, y, names, scenario) if x == "speed" and scenario.brake_steer else None
+    known = known or {}
+    levels = limit_levels([{name: row[name] for name in names} for row in rows], axes, scenario)
+    limits = {level: known[level] if level in known else critical_speed_or_nan(overrides)
+              for level, overrides in levels.items()} or None
     labels = axis_labels([name for name in (x, y) if name], scenario)
     skipped = sum(1 for row in rows if row["status"] == "no_stationary_turn")
     title = f"Stability map: {scenario.name}, {len(rows) - skipped} co-simulations"

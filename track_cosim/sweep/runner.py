@@ -23,6 +23,7 @@ time left; none into a file or a pipe.
 
 from __future__ import annotations
 
+import logging
 import math
 import os
 import signal
@@ -38,7 +39,7 @@ from ..metrics import SettleCriterion
 from ..scenario import CO_SIMULATION, Interface, Scenario, load
 from ..usage import progress_bar
 from .grid import Axis, grid_points, point_id
-from .pictures import draw
+from .pictures import critical_speed_or_nan, draw, limit_levels
 from .point import POLICIES, run_point
 from .store import POINTS, PointStore, folder_lock
 
@@ -84,7 +85,7 @@ def local_cluster(workers: int | None = None):
     try:
         return LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
                             host="127.0.0.1", dashboard_address="127.0.0.1:0",
-                            worker_dashboard_address="127.0.0.1:0", silence_logs=40)
+                            worker_dashboard_address="127.0.0.1:0", silence_logs=logging.CRITICAL)
     finally:
         if ignoring:
             signal.signal(signal.SIGINT, previous)
@@ -142,6 +143,8 @@ def _run_sweep(scenario: Scenario | str, axes: list[Axis], ssp: Path, out: Path,
     bar = progress_bar(len(points), "sweep", "point", enabled=None if progress else False, initial=report.skipped)
     bar.set_postfix(failed=0)
     started = time.perf_counter()
+    known: dict[float, float] = {}
+    closing = None
     if todo:
         from distributed import Client, as_completed
         from distributed.scheduler import KilledWorker
@@ -154,9 +157,16 @@ def _run_sweep(scenario: Scenario | str, axes: list[Axis], ssp: Path, out: Path,
             else:
                 cluster = local_cluster(workers)
                 client = Client(cluster)
+        finished = False
         try:
             token = uuid.uuid4().hex[:8]
             started = time.perf_counter()
+            # the critical speeds the stability map draws, first (priority), beside the first points: they
+            # are ready when the last point arrives instead of being computed after it
+            levels = limit_levels(points, axes, scenario) if pictures else {}
+            limit_futures = {level: client.submit(critical_speed_or_nan, overrides, priority=1,
+                                                  key=f"sweep-limit-{index}-{token}")
+                             for index, (level, overrides) in enumerate(levels.items())}
             futures = {client.submit(run_point, scenario, point, str(ssp), policy, criterion, interface,
                                      key=f"sweep-point-{pid}-{token}"): (pid, point) for pid, point in todo}
             for future in as_completed(list(futures)):
@@ -179,16 +189,29 @@ def _run_sweep(scenario: Scenario | str, axes: list[Axis], ssp: Path, out: Path,
                 bar.update()
                 if on_point is not None:
                     on_point(record)
+            for level, future in limit_futures.items():
+                try:
+                    known[level] = future.result()
+                except Exception:  # noqa: BLE001 -- cancelled, cluster lost: the pictures compute it
+                    pass
+            finished = True
         finally:
             report.elapsed = time.perf_counter() - started
             bar.close()
             if own_client:
                 client.close()
-                if cluster is not None:
-                    cluster.close()
+                if cluster is not None:  # after the last point it stops while the pictures are drawn
+                    closing = threading.Thread(target=cluster.close, name="closing the sweep's cluster")
+                    closing.start()
+                    if not finished:  # interrupted, or failed: the cluster is down before the message
+                        closing.join()
     else:
         bar.close()
-    if pictures:
-        rows = [store.rows[pid] for pid in ids if pid in store.rows]
-        report.pictures = draw(rows, axes, list(points[0]) if points else [], scenario, Path(out))
+    try:
+        if pictures:
+            rows = [store.rows[pid] for pid in ids if pid in store.rows]
+            report.pictures = draw(rows, axes, list(points[0]) if points else [], scenario, Path(out), known)
+    finally:
+        if closing is not None:
+            closing.join()
     return report

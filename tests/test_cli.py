@@ -332,7 +332,8 @@ def test_a_field_option_out_of_range_names_the_field(dist, tmp_path):
 
 def test_steady_names_the_friction_limit_of_a_radius_too_tight():
     done = cli("steady", "--speed", "4", "--radius", "1")
-    assert done.returncode == 1 and "Traceback" not in done.stderr
+    line = one_error(done, 2)
+    assert "the tightest stationary turn at this speed has a CG path radius of 3.4305 m" in line
     from track_fmu.track import TrackParameters
     from vehicle_fmus.chassis import ChassisParameters
 
@@ -340,6 +341,14 @@ def test_steady_names_the_friction_limit_of_a_radius_too_tight():
     assert f"u^2/R = {4.0 ** 2 / 1.0:.4g} m/s2" in done.stderr
     assert f"max(mu_L, mu_T) g = {limit:.4g} m/s2" in done.stderr
     assert "not making good progress" not in done.stderr
+
+
+def test_steady_names_the_tightest_radius_where_the_yaw_moment_cannot_balance():
+    """4 m/s on 3 m: within the friction's u^2/R <= mu g, but no stationary turn at 4 m/s is that tight."""
+    line = one_error(cli("steady", "--speed", "4", "--radius", "3"), 2)
+    assert "no solution that tight at this speed" in line and "not making good progress" not in line
+    assert line.endswith("the tightest stationary turn at this speed has a CG path radius of 3.4305 m")
+    assert cli("steady", "--speed", "4", "--radius", "3.4305").returncode == 0
 
 
 def test_steady_says_which_system_has_the_instance_it_lacks():

@@ -17,7 +17,8 @@ from vehicle_fmus.chassis import Chassis, ChassisParameters, ChassisState
 from vehicle_fmus.cletrac import CletracParameters, generalized_forces, stationary_torques
 from track_cosim.scenario import load, run_scenario
 from track_cosim.stationary import (NoStationaryTurn, brake_steer_torques, critical_speed, largest_ratio,
-                                     stability, steady_turn, steady_turn_radius, steady_turns)
+                                     stability, steady_turn, steady_turn_radius, steady_turns,
+                                     tightest_turn)
 
 # The solver's closed forms, its balance and the critical speed run in the quick run; the scans of
 # whole curves, the co-simulation and the command are marked slow.
@@ -49,6 +50,24 @@ def test_radius_entry_and_ratio_entry_agree():
     by_radius = steady_turn_radius(3.0, by_ratio.radius)
     assert by_radius.yaw_rate == pytest.approx(by_ratio.yaw_rate, rel=1e-8)
     assert by_radius.ratio == pytest.approx(1.5, rel=1e-8)
+
+
+@slow
+def test_the_tightest_turn_at_a_speed_is_the_limit_of_the_radius_entry():
+    """At 4 m/s the least CG path radius along the curve of turns (3.4305 m, above the friction's
+    u^2/(mu_L g) = 2.33 m) is solvable from the radius entry just above it and refused just below it,
+    with that radius named; near the fold at 1 m/s, where the solve from straight running fails,
+    the radius entry finds the turn from the curve."""
+    tightest, _ = tightest_turn(4.0)
+    assert tightest == pytest.approx(3.4305, abs=1e-4)
+    assert tightest > 4.0 ** 2 / (TrackParameters().mu_L * ChassisParameters().g)
+    assert steady_turn_radius(4.0, tightest * 1.0001).radius == pytest.approx(tightest * 1.0001, rel=1e-9)
+    with pytest.raises(NoStationaryTurn, match="tightest stationary turn at this speed has a CG path radius of "
+                                               "3.4305 m") as refused:
+        steady_turn_radius(4.0, 3.0)
+    assert refused.value.tightest == tightest
+    near_fold = steady_turn_radius(1.0, tightest_turn(1.0)[0] * 1.0004)
+    assert near_fold.radius == pytest.approx(tightest_turn(1.0)[0] * 1.0004, rel=1e-9)
 
 
 @pytest.mark.parametrize("n", [21, 201])

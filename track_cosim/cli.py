@@ -92,8 +92,8 @@ SET_HELP = ("NAME=VALUE (repeatable): instance.variable (chassis.m=14000, track_
             "'track-cosim variables' lists every name")
 EXIT_CODES = """exit codes:
   0    done
-  1    the run failed (an FMU call failed, no stationary turn, an unfinished sweep)
-  2    usage error (a bad option, name or value, a missing or unreadable file)
+  1    the run failed (an FMU call failed, no stationary turn at the ratio, an unfinished sweep)
+  2    usage error (a bad option, name or value, a missing or unreadable file, a --radius too tight)
   130  interrupted (Ctrl-C); run writes what it computed, a sweep keeps its points
   141  the reader of the output went away (track-cosim ... | head)"""
 
@@ -284,6 +284,9 @@ def _steady(args) -> int:
             return 1
         stabilities = [stationary.stability(turn, chassis, track) for turn in turns]
     except stationary.NoStationaryTurn as problem:
+        if args.radius is not None:  # a radius no stationary turn at this speed reaches: the line names the tightest
+            print(f"error: {problem}", file=sys.stderr)
+            return 2
         print(f"{problem}", file=sys.stderr)
         return 1
     except ValueError as problem:

@@ -58,7 +58,15 @@ from .metrics import cg_path_radius
 
 
 class NoStationaryTurn(ValueError):
-    """The balance equations have no solution for the requested turn."""
+    """The balance equations have no solution for the requested turn.
+
+    ``tightest``: for a turn at a radius (:func:`steady_turn_radius`), the
+    least CG path radius a stationary turn at that speed has [m], or None.
+    """
+
+    def __init__(self, message: str, tightest: float | None = None):
+        super().__init__(message)
+        self.tightest = tightest
 
 
 @dataclass(frozen=True)
@@ -557,12 +565,37 @@ def stability(turn: SteadyTurn, chassis_parameters: ChassisParameters | None = N
     return Stability(jacobian, eigenvalues)
 
 
+def tightest_turn(speed: float, chassis_parameters: ChassisParameters | None = None,
+                  track_parameters: TrackParameters | None = None,
+                  curve: list[CurvePoint] | None = None) -> tuple[float, CurvePoint]:
+    """The stationary turn of least CG path radius at forward speed ``speed``: (its radius [m], the turn).
+
+    No closed form gives it: the friction bounds the centripetal force,
+    ``u^2/R <= max(mu_L, mu_T) g``, but the yaw moment of the anisotropic
+    friction (eqs. 3.12-3.16) must balance as well.  So it is the least
+    ``sqrt(u^2 + v^2)/r`` over the curve of every stationary turn at this
+    speed (:func:`stationary_curve`, up to its side-slip limit), a fold of
+    the radius along the curve (at 4 m/s, reference vehicle: 3.430 m at a
+    side slip of 24 degrees, where u^2/(mu_L g) is 2.33 m).  ``curve``: that
+    curve if it is at hand.
+    """
+    curve = curve or stationary_curve(speed, chassis_parameters, track_parameters)
+    radii = [cg_path_radius(speed, point.lateral_speed, point.yaw_rate) for point in curve]
+    least = min(range(len(curve)), key=radii.__getitem__)
+    return radii[least], curve[least]
+
+
 def steady_turn_radius(speed: float, radius: float, chassis_parameters: ChassisParameters | None = None,
                        track_parameters: TrackParameters | None = None) -> SteadyTurn:
     """The stationary left turn at forward speed ``speed`` on a CG circle of ``radius``.
 
     Unknowns: lateral speed, both belt speeds, deflection; the yaw rate is
-    ``sqrt(u^2 + v^2) / radius``.
+    ``sqrt(u^2 + v^2) / radius``.  Solved from nearly straight running; where
+    that fails the turn is looked for on the curve of turns at this speed
+    (:func:`tightest_turn`): from the first turn along it (least side slip)
+    whose radius reaches ``radius``, or, when no turn is as tight,
+    :class:`NoStationaryTurn` says which condition fails and the tightest
+    radius there is.
     """
     if not radius > 0.0:
         raise ValueError(f"radius = {radius!r} m: it must be > 0")
@@ -571,15 +604,37 @@ def steady_turn_radius(speed: float, radius: float, chassis_parameters: ChassisP
     chassis, track = _models(chassis_parameters, track_parameters)
     p, t = chassis.parameters, track.parameters
     mu = max(t.mu_L, t.mu_T)
+
+    def unpack(z):
+        return math.hypot(speed, z[0]) / radius, z[0], (z[1], z[2]), z[3:]
+
+    def no_turn(why: str, curve: list[CurvePoint] | None = None) -> NoStationaryTurn:
+        message = f"no stationary turn at u = {speed:g} m/s with radius {radius:g} m: {why}"
+        try:
+            tightest, _ = tightest_turn(speed, p, t, curve)
+        except (RuntimeError, NoStationaryTurn):  # the curve cannot be followed: nothing more to say
+            return NoStationaryTurn(message)
+        return NoStationaryTurn(f"{message}; the tightest stationary turn at this speed has a CG path radius of "
+                                f"{math.ceil(tightest * 1e4) / 1e4:.4f} m", tightest)
+
     if speed ** 2 / radius > mu * p.g:  # the ground's friction cannot hold the circle: no root to look for
-        raise NoStationaryTurn(f"no stationary turn at u = {speed:g} m/s with radius {radius:g} m: it needs a "
-                               f"centripetal acceleration u^2/R = {speed ** 2 / radius:.4g} m/s2, more than the "
-                               f"friction can give, max(mu_L, mu_T) g = {mu * p.g:.4g} m/s2")
+        raise no_turn(f"it needs a centripetal acceleration u^2/R = {speed ** 2 / radius:.4g} m/s2, more than the "
+                      f"friction can give, max(mu_L, mu_T) g = {mu * p.g:.4g} m/s2")
     half_tread = 0.5 * chassis.parameters.B
     yaw_rate = speed / radius
     guess = [0.0, speed - half_tread * yaw_rate, speed + half_tread * yaw_rate, 0.0, 0.0, 0.0]
-    return _solve(speed, lambda z: (math.hypot(speed, z[0]) / radius, z[0], (z[1], z[2]), z[3:]), guess,
-                  chassis, track, f"radius {radius!r} m")
+    try:
+        return _solve(speed, unpack, guess, chassis, track, f"radius {radius!r} m")
+    except NoStationaryTurn:
+        pass
+    curve = stationary_curve(speed, p, t)
+    reaching = [point for point in curve if cg_path_radius(speed, point.lateral_speed, point.yaw_rate) <= radius]
+    if not reaching:
+        raise no_turn("the balance of forces and yaw moment has no solution that tight at this speed (the "
+                      "tracks' friction cannot give the centripetal force and hold the yaw moment at once)", curve)
+    first = reaching[0]
+    return _solve(speed, unpack, [first.lateral_speed, *first.belt_speeds, *first.deflection], chassis, track,
+                  f"radius {radius!r} m")
 
 
 def reference_parameters(overrides: dict | None = None):

@@ -19,7 +19,7 @@ Each test runs TrackModule (or the FMU named) in a C host under ``env -i``
 - under an address-space limit too tight to start (setrlimit RLIMIT_AS before
   fmi2Instantiate), fmi2Instantiate returns NULL with one message that names
   the call, the FMU and the instance and says that memory ran out; never a
-  crash.
+  crash; so does a second FMU instantiated under a limit once Python runs.
 """
 
 from __future__ import annotations
@@ -218,3 +218,30 @@ def test_too_little_memory_to_start_is_one_message_never_a_crash(hosts, extracte
                                     "memory "), (mib, logged[0])
         outcomes[mib] = "refused"
     assert outcomes[4] == "refused" and outcomes[48] == "created", outcomes
+
+
+def test_too_little_memory_for_a_second_fmu_is_one_message_never_a_crash(hosts, extracted):
+    """Python started by TrackModule, then a limit 1 to 32 MiB above what the host maps: Chassis's
+    fmi2Instantiate gives an instance or NULL with one message that names the call, the FMU and the
+    instance and says that memory ran out (pythonfmu alone logged "Resource temporarily unavailable",
+    no category, no call named: its thread's stack could not be mapped)."""
+    folder, guid = extracted["TrackModule"]
+    other, other_guid = extracted["Chassis"]
+    outcomes = {}
+    for mib in (1, 2, 4, 8, 16, 32):
+        result = subprocess.run(["env", "-i", str(hosts["process"]), "memory-next", str(folder), "TrackModule", guid,
+                                 str(mib), str(other), "Chassis", other_guid], capture_output=True, text=True,
+                                timeout=120)
+        assert result.returncode == 0, (mib, result.returncode, result.stdout + result.stderr)
+        lines = result.stdout.splitlines()
+        assert lines[0] == "instance created", (mib, result.stdout)
+        logged = [line for line in lines if line.startswith("[log ")]
+        if lines[-1] == "instance created":
+            assert not logged, (mib, result.stdout)
+            outcomes[mib] = "created"
+            continue
+        assert lines[-1] == "instance NULL" and len(logged) == 1, (mib, result.stdout)
+        assert logged[0].startswith("[log 3 memory logStatusError] fmi2Instantiate: Chassis 'memory': out of memory "
+                                    "creating the instance (pythonfmu: "), (mib, logged[0])
+        outcomes[mib] = "refused"
+    assert outcomes[1] == "refused" and outcomes[32] == "created", outcomes

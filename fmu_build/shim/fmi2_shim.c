@@ -14,7 +14,11 @@
  *     status S raises that call's result to max(result, S).  A slave calling
  *     self.log(msg, Fmi2Status.error) thus makes the current call return
  *     fmi2Error (and a do_step that logs an error and returns False gives
- *     fmi2Error instead of fmi2Discard).
+ *     fmi2Error instead of fmi2Discard).  A message of pythonfmu's
+ *     fmi2Instantiate that says memory ran out (its thread's stack could
+ *     not be mapped, MemoryError; no category, no call named) is held back
+ *     and, when no instance was made, replaced by one fmi2Error message
+ *     naming the call, the FMU and the instance (out_of_memory_text).
  *
  *  2. A self-sufficient, isolated Python.  pythonfmu's library leaves the
  *     Python C-API undefined and expects to be loaded into a Python process.
@@ -476,6 +480,13 @@ typedef struct {
     /* Highest status logged by the inner library during the current call. */
     fmi2Status call_status;
 
+    /* While pythonfmu creates the instance (fmi2Instantiate): a message of
+       it that says memory ran out, held back (see out_of_memory_text). */
+    int instantiating;
+    fmi2Status held_status;
+    char held_category[64];
+    char held[1024];
+
     /* Direct calls (see the top comment): the slave's Python object and its
        log queue (strong references; NULL: every call is forwarded), whether
        the five per-step calls go to it (not with FMU_KIT_SHIM_FORWARD_ALL=1). */
@@ -614,6 +625,22 @@ static void host_log(const fmi2CallbackFunctions *functions, const char *instanc
     va_end(ap);
 }
 
+/* Whether a message of pythonfmu says that memory ran out: its thread could
+   not be started (std::system_error, EAGAIN), Python raised MemoryError, C++
+   threw std::bad_alloc, or a call failed with ENOMEM.  pythonfmu logs these
+   without a category or a call named; fmi2Instantiate says it in its own
+   words when the instance was not created. */
+static int out_of_memory_text(const char *message)
+{
+    static const char *const SIGNS[] = {"Resource temporarily unavailable", "MemoryError",
+                                        "bad_alloc", "Cannot allocate memory"};
+    size_t i;
+    for (i = 0; message != NULL && i < sizeof SIGNS / sizeof SIGNS[0]; i++)
+        if (strstr(message, SIGNS[i]) != NULL)
+            return 1;
+    return 0;
+}
+
 /* The logger given to the inner library.  pythonfmu passes its (already
    formatted, possibly '%'-containing) message as the format argument with no
    further arguments, so `message` is used as plain text and never formatted. */
@@ -626,6 +653,12 @@ static void inner_logger(fmi2ComponentEnvironment env, fmi2String instance,
         return;
     if (status <= fmi2Fatal && status > s->call_status)
         s->call_status = status;
+    if (s->instantiating && s->held[0] == '\0' && out_of_memory_text(message)) {
+        s->held_status = status;
+        snprintf(s->held_category, sizeof s->held_category, "%s", category ? category : "");
+        snprintf(s->held, sizeof s->held, "%s", message);
+        return;
+    }
     if (host_wants(s, status, category))
         emit(s->host_logger, s->host_env, s->name, status, category, message);
 }
@@ -1788,10 +1821,22 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
        in the top comment).  The name Python gets is valid UTF-8; the shim's
        messages keep the host's bytes. */
     python_name = escaped_utf8(instanceName);
+    s->instantiating = 1;
     s->inner = python_name == NULL ? NULL
              : inner.Instantiate(python_name, fmi2CoSimulation, fmuGUID, resource_uri,
                                  &s->inner_callbacks, visible, fmi2True);
+    s->instantiating = 0;
     free(python_name);
+    if (s->inner == NULL && s->held[0] != '\0') {
+        char identifier[256], *line;
+        for (line = s->held; (line = strchr(line, '\n')) != NULL;)
+            *line = ' '; /* one line */
+        own_identifier(identifier, sizeof identifier);
+        host_log(functions, instanceName, fmi2Error, "fmi2Instantiate: %s '%s': out of memory "
+                 "creating the instance (pythonfmu: %s)", identifier, instanceName, s->held);
+    } else if (s->held[0] != '\0' && host_wants(s, s->held_status, s->held_category)) {
+        emit(s->host_logger, s->host_env, s->name, s->held_status, s->held_category, s->held);
+    }
     if (s->inner == NULL) {
         /* pythonfmu has logged the Python error (through inner_logger). */
         forget_new_slave(s);

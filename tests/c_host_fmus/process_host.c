@@ -20,6 +20,12 @@
  *                          to <MiB>, then fmi2Instantiate, and when that
  *                          gives an instance, 5 steps; prints "instance
  *                          NULL" or "instance created" and "steps <status>"
+ *   memory-next <MiB> <dir> <modelIdentifier> <guid>
+ *                          an instance of the first FMU starts Python; then
+ *                          the limit is set <MiB> above what the process
+ *                          maps and the second FMU (another folder) is
+ *                          loaded and instantiated: "instance NULL" or
+ *                          "instance created"
  *   callbacks <which>      fmi2Instantiate with the callbacks changed as
  *                          <which> says (no-allocate, no-free, all-null,
  *                          null-struct, or trapping: an allocateMemory and
@@ -107,6 +113,33 @@ static int under_limit(long mib)
         status = DoStep(c, k * 1e-3, 1e-3, fmi2True);
     printf("steps %d\n", (int)status);
     FreeInstance(c);
+    return 0;
+}
+
+/* An instance of this FMU, then the FMU in `dir` under a limit `mib` MiB above what is mapped. */
+static int next_under_limit(long mib, const char *dir, const char *identifier, const char *next_guid)
+{
+    char path[PATH_MAX], next_uri[PATH_MAX + 16];
+    fmi2InstantiateTYPE *instantiate_next;
+    fmi2Component first = instance_or_null("first"), c;
+    long size = 0;
+    FILE *statm = fopen("/proc/self/statm", "r");
+    void *next;
+    if (first == NULL || statm == NULL || fscanf(statm, "%ld", &size) != 1)
+        return 1;
+    fclose(statm);
+    snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", dir, identifier);
+    snprintf(next_uri, sizeof next_uri, "file://%s/resources", dir);
+    if (!limit_address_space(size * sysconf(_SC_PAGESIZE) + (mib << 20)))
+        return 1;
+    if ((next = dlopen(path, RTLD_NOW | RTLD_LOCAL)) == NULL) {
+        printf("dlopen of the second FMU failed: %s\n", dlerror());
+        return 0;
+    }
+    *(void **)&instantiate_next = load_function(next, "fmi2Instantiate");
+    c = instantiate_next("memory", fmi2CoSimulation, next_guid, next_uri, &callbacks, fmi2False,
+                         fmi2False);
+    printf(c == NULL ? "instance NULL\n" : "instance created\n");
     return 0;
 }
 
@@ -263,6 +296,8 @@ int main(int argc, char **argv)
         return fork_while_stepping((fmi2ValueReference)strtoul(argv[5], NULL, 10));
     if (strcmp(argv[1], "memory") == 0 && argc == 6)
         return under_limit(strtol(argv[5], NULL, 10));
+    if (strcmp(argv[1], "memory-next") == 0 && argc == 9)
+        return next_under_limit(strtol(argv[5], NULL, 10), argv[6], argv[7], argv[8]);
     if (strcmp(argv[1], "callbacks") == 0 && argc == 6)
         return instantiate_with(argv[5]);
     fprintf(stderr, "bad arguments\n");

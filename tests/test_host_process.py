@@ -15,12 +15,15 @@ Each test runs TrackModule (or the FMU named) in a C host under ``env -i``
 - the host's allocateMemory and freeMemory are never called: NULL ones
   (or every callback NULL) give a working instance, on purpose;
 - ``FMU_KIT_PYTHON`` naming another CPython than the recorded one gives an
-  fmi2Warning that names it.
+  fmi2Warning that names it;
+- under an address-space limit too tight to start (setrlimit RLIMIT_AS before
+  fmi2Instantiate), fmi2Instantiate returns NULL with one message that names
+  the call, the FMU and the instance and says that memory ran out; never a
+  crash; so does a second FMU instantiated under a limit once Python runs.
 """
 
 from __future__ import annotations
 
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -30,31 +33,10 @@ import pytest
 from fmpy import read_model_description
 
 from fmu_build import shim
-from cosim.host import FmuFile
 
 pytestmark = pytest.mark.slow  # subprocesses and C hosts: not in the quick run
 
-HOSTS = Path(__file__).resolve().parent / "c_host_fmus"
 STEPS = 5
-
-
-@pytest.fixture(scope="module")
-def hosts(compile_c_host) -> dict[str, Path]:
-    """The C hosts of tests/c_host_fmus this file uses."""
-    return {"fmu": compile_c_host(HOSTS / "fmu_host.c"),
-            "process": compile_c_host(HOSTS / "process_host.c", "-lpthread")}
-
-
-@pytest.fixture(scope="module")
-def extracted(built_fmus, tmp_path_factory) -> dict[str, tuple[Path, str]]:
-    """TrackModule extracted into a folder of its own: {identifier: (folder, guid)}."""
-    found = {}
-    for identifier in ("TrackModule",):
-        with FmuFile(built_fmus[identifier]) as fmu:
-            folder = tmp_path_factory.mktemp(identifier) / identifier
-            shutil.copytree(fmu.unzip_dir, folder)
-            found[identifier] = folder, fmu.model_description.guid
-    return found
 
 
 def _variables(folder: Path) -> dict:
@@ -156,14 +138,21 @@ def test_instances_come_and_go_without_leaving_a_class_or_a_path_in_fmpy(extract
     assert first.strip("( )") == last.strip("( )\n"), result.stdout
 
 
-def test_a_child_forked_while_another_thread_steps_goes_on(hosts, extracted):
-    """fork() while a thread is inside fmi2DoStep: the child's fmi2GetReal answers at once, 10 runs in 10."""
+@pytest.mark.parametrize("minor", ["recorded", "3.12", "3.13"])
+def test_a_child_forked_while_another_thread_steps_goes_on(hosts, extracted, other_python, minor):
+    """fork() while a thread is inside fmi2DoStep: the child's fmi2GetReal answers at once, 10 runs in 10.
+
+    On the recorded interpreter (3.11) and on pyenv's CPython 3.12 and 3.13,
+    chosen with ``FMU_KIT_PYTHON`` (each has its own PyOS_AfterFork_Child).
+    """
     folder, guid = extracted["TrackModule"]
     vr = str(_variables(folder)["F_L"].valueReference)
+    chosen = [] if minor == "recorded" else [f"FMU_KIT_PYTHON={other_python(minor).resolve()}"]
     for run in range(10):
-        result = subprocess.run(["env", "-i", str(hosts["process"]), "fork", str(folder), "TrackModule", guid, vr],
-                                capture_output=True, text=True, timeout=120)
+        result = subprocess.run(["env", "-i", *chosen, str(hosts["process"]), "fork", str(folder), "TrackModule",
+                                 guid, vr], capture_output=True, text=True, timeout=120)
         assert result.returncode == 0, result.stdout + result.stderr
+        assert chosen == [] or f"(CPython {minor})" in result.stdout, result.stdout
         lines = result.stdout.splitlines()
         assert "child: exit status 0" in lines, (run, result.stdout, result.stderr)
         assert any(line.startswith("child: status 0 value ") for line in lines), (run, result.stdout)
@@ -201,3 +190,58 @@ def test_fmu_kit_python_names_the_interpreter_it_chose(hosts, extracted):
     assert _rows(chosen) == _rows(_run_track(hosts, folder, guid))
     same = _run_track(hosts, folder, guid, env={"FMU_KIT_PYTHON": recorded["executable"]})
     assert not [line for line in same.stdout.splitlines() if line.startswith("[log")], same.stdout
+
+
+def test_too_little_memory_to_start_is_one_message_never_a_crash(hosts, extracted):
+    """Address-space limits from 4 to 48 MiB set before fmi2Instantiate: a working instance, or NULL and a message.
+
+    The message of a refused start names the call, the FMU and the instance
+    and says that memory ran out (pythonfmu alone said "Resource temporarily
+    unavailable" without a category, or "[ctor] findClass"; CPython's start
+    aborted the host at 10 MiB).
+    """
+    folder, guid = extracted["TrackModule"]
+    outcomes = {}
+    for mib in range(4, 50, 2):
+        result = subprocess.run(["env", "-i", str(hosts["process"]), "memory", str(folder), "TrackModule", guid,
+                                 str(mib)], capture_output=True, text=True, timeout=120)
+        assert result.returncode == 0, (mib, result.returncode, result.stdout + result.stderr)
+        lines = result.stdout.splitlines()
+        logged = [line for line in lines if line.startswith("[log ")]
+        if "instance created" in lines:
+            assert lines[-1] == "steps 0" and not logged, (mib, result.stdout)
+            outcomes[mib] = "created"
+            continue
+        assert lines[-1] == "instance NULL", (mib, result.stdout)
+        assert len(logged) == 1, (mib, result.stdout)
+        assert logged[0].startswith("[log 3 memory logStatusError] fmi2Instantiate: TrackModule 'memory': out of "
+                                    "memory "), (mib, logged[0])
+        outcomes[mib] = "refused"
+    assert outcomes[4] == "refused" and outcomes[48] == "created", outcomes
+
+
+def test_too_little_memory_for_a_second_fmu_is_one_message_never_a_crash(hosts, extracted):
+    """Python started by TrackModule, then a limit 1 to 32 MiB above what the host maps: Chassis's
+    fmi2Instantiate gives an instance or NULL with one message that names the call, the FMU and the
+    instance and says that memory ran out (pythonfmu alone logged "Resource temporarily unavailable",
+    no category, no call named: its thread's stack could not be mapped)."""
+    folder, guid = extracted["TrackModule"]
+    other, other_guid = extracted["Chassis"]
+    outcomes = {}
+    for mib in (1, 2, 4, 8, 16, 32):
+        result = subprocess.run(["env", "-i", str(hosts["process"]), "memory-next", str(folder), "TrackModule", guid,
+                                 str(mib), str(other), "Chassis", other_guid], capture_output=True, text=True,
+                                timeout=120)
+        assert result.returncode == 0, (mib, result.returncode, result.stdout + result.stderr)
+        lines = result.stdout.splitlines()
+        assert lines[0] == "instance created", (mib, result.stdout)
+        logged = [line for line in lines if line.startswith("[log ")]
+        if lines[-1] == "instance created":
+            assert not logged, (mib, result.stdout)
+            outcomes[mib] = "created"
+            continue
+        assert lines[-1] == "instance NULL" and len(logged) == 1, (mib, result.stdout)
+        assert logged[0].startswith("[log 3 memory logStatusError] fmi2Instantiate: Chassis 'memory': out of memory "
+                                    "creating the instance (pythonfmu: "), (mib, logged[0])
+        outcomes[mib] = "refused"
+    assert outcomes[1] == "refused" and outcomes[32] == "created", outcomes

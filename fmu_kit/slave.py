@@ -60,6 +60,7 @@ What the base class guarantees to an FMI host:
 
 from __future__ import annotations
 
+import array
 import ctypes
 import json
 import math
@@ -79,6 +80,9 @@ _isfinite = math.isfinite
 
 FMI2_INTEGER_RANGE = (-2**31, 2**31 - 1)
 """The values of an fmi2Integer (a C int of 32 bits)."""
+
+SHIM_GET_REAL, SHIM_GET_INTEGER, SHIM_SET_REAL, SHIM_FEEDS_OUTPUTS = 1, 2, 4, 8
+"""The flags of :meth:`FmuSlave._shim_tables` (the FAST_* of ``fmu_build/shim/fmi2_shim.c``)."""
 
 _LARGEST = sys.float_info.max
 _NEVER = (math.inf, -math.inf)
@@ -591,6 +595,33 @@ class FmuSlave(Fmi2Slave):
             except IndexError:
                 pass
         return self._typed_values(vrs, True)
+
+    def _shim_tables(self) -> Tuple[bytes, bytes, bytes] | None:
+        """What the FMI shim's fast paths read, once per slave (``fmu_build/shim/fmi2_shim.c``, "Fast paths").
+
+        Per value reference a byte of flags: :data:`SHIM_GET_REAL` where
+        :meth:`get_real` returns the stored value (a Real variable that is no
+        local), :data:`SHIM_GET_INTEGER` where :meth:`get_integer` does (an
+        Integer variable), :data:`SHIM_SET_REAL` where :meth:`set_values`'
+        fast path stores the value when it lies within the range (a real
+        input whose bounds are doubles exactly), :data:`SHIM_FEEDS_OUTPUTS`
+        where storing it makes the outputs stale; then the low and the high
+        bounds of that fast path as doubles (native byte order).  None when
+        the class replaces one of those methods: the shim then calls them.
+        """
+        kind = type(self)
+        if (kind.get_real is not FmuSlave.get_real or kind.get_integer is not FmuSlave.get_integer
+                or kind.set_values is not FmuSlave.set_values):
+            return None
+        flags = bytearray(len(self.values))
+        for vr, (integer, low, high) in enumerate(zip(self._integer, self._low, self._high)):
+            if integer:
+                flags[vr] |= SHIM_GET_INTEGER
+            elif vr < self._first_local:
+                flags[vr] |= SHIM_GET_REAL
+            if low <= high and float(low) == low and float(high) == high:
+                flags[vr] |= SHIM_SET_REAL | (SHIM_FEEDS_OUTPUTS if vr in self._feeding_inputs else 0)
+        return bytes(flags), array.array("d", self._low).tobytes(), array.array("d", self._high).tobytes()
 
     def _real_variable(self, vr: int) -> bool:
         """Whether ``vr`` names a Real variable (an unknown reference names none: get and set report it)."""

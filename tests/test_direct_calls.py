@@ -169,18 +169,23 @@ def test_reset_takes_the_new_slave(track_fmu, instantiate, path):
         reset.free()
 
 
-def test_an_exception_escaping_a_direct_call_is_fatal(track_fmu):
-    instance = track_fmu.instantiate("raising", logging_on=True)
+@pytest.mark.parametrize("method, stale", [("get_real", False), ("_refresh_outputs", True)])
+def test_an_exception_escaping_a_direct_call_is_fatal(track_fmu, method, stale):
+    """Through the slave's get_real (an Integer variable's reference: the shim's fast path leaves it to the
+    method) and through the fast path's refresh of stale outputs."""
+    instance = track_fmu.instantiate(f"raising in {method}", logging_on=True)
     instance.initialize(0.0)
-    slave, = [o for o in gc.get_objects() if isinstance(o, FmuSlave) and o.instance_name == "raising"]
+    slave, = [o for o in gc.get_objects() if isinstance(o, FmuSlave) and o.instance_name == f"raising in {method}"]
 
-    def broken(vrs):
-        raise RuntimeError("a bug in get_real")
-    slave.get_real = broken  # the shim calls the object's attribute, as pythonfmu does
+    def broken(*arguments):
+        raise RuntimeError(f"a bug in {method}")
+    setattr(slave, method, broken)  # the shim calls the object's attribute, as pythonfmu does
+    slave._outputs_stale = stale
     s = instance.slave
-    refs, values = (ctypes.c_uint * 1)(0), (ctypes.c_double * 1)()
+    refs, values = (ctypes.c_uint * 1)(track_fmu.variables["n" if method == "get_real" else "F_L"].valueReference), (
+        ctypes.c_double * 1)()
     assert s.dll.fmi2GetReal(s.component, refs, 1, values) == FATAL
-    assert _texts(instance)[-1] == "fmi2GetReal: the slave raised RuntimeError('a bug in get_real')"
+    assert _texts(instance)[-1] == f"fmi2GetReal: the slave raised RuntimeError('a bug in {method}')"
     assert s.dll.fmi2DoStep(s.component, 0.0, 0.01, 1) == FATAL  # a fatal instance can only be freed
     s.fmi2FreeInstance(s.component)
     assert not any("leaking" in text for text in _texts(instance))  # pythonfmu's instance was intact

@@ -139,6 +139,28 @@
  * kind is never recorded, and its instance simply forwards every call.
  * fmi2Reset (which makes pythonfmu create a new object) claims again.
  *
+ * Fast paths
+ * ----------
+ * Most of those calls need no Python code at all: a master reading outputs
+ * that are up to date, or setting real inputs within their declared ranges.
+ * At fmi2Instantiate and fmi2Reset the shim asks the slave for its tables
+ * (fmu_kit.slave.FmuSlave._shim_tables: per value reference whether
+ * get_real or get_integer returns the stored value, whether set_values
+ * stores a value within the variable's bounds and whether that makes the
+ * outputs stale, and those bounds).  An fmi2GetReal or fmi2GetInteger whose
+ * references all qualify then calls the slave's _refresh_outputs() only if
+ * its _outputs_stale is true (as get_real does) and reads the values from
+ * the slave's list `values` itself; an fmi2SetReal whose references all
+ * qualify and whose values all lie within their bounds (NaN and +-inf never
+ * do) stores them in that list and sets _outputs_stale when one of them
+ * feeds the outputs.  Every other call (a reference of another variable or
+ * none, a value out of range, a local variable of Model Exchange, whose
+ * value get_real computes first) goes to the slave's method, so each
+ * refusal and its message stay those of fmu_kit; a slave whose class
+ * replaces get_real, get_integer or set_values gives no tables and has its
+ * methods called.  The values stored and read are the same Python objects
+ * and doubles as through the methods, so the results are bit-identical.
+ *
  * fmi2GetDirectionalDerivative, which pythonfmu 0.7.0 answers "not
  * supported", is always a direct call of an fmu_kit slave's
  * get_directional_derivative (fmu_kit.slave, fmu_kit.jacobian): it returns
@@ -482,6 +504,12 @@ typedef struct {
     void *slave;
     void *log_queue;
     int direct_calls;
+    /* The fast paths (see "Fast paths" in the top comment): per value
+       reference its FAST_* flags, and the bounds within which fmi2SetReal
+       stores a real input; NULL (fast_count 0) when the slave gives none. */
+    unsigned char *fast_flags;
+    double *fast_low, *fast_high;
+    size_t fast_count;
 
     /* The instance's time (see "Time" in the top comment): the start time
        (fmi2SetupExperiment; 0 before), then the end of the last successful
@@ -750,6 +778,10 @@ typedef void PyObj; /* PyObject, used only through the functions below */
     X(PyObj *, PyImport_GetModuleDict, (void))                                \
     X(PyObj *, PyDict_GetItemString, (PyObj *, const char *))                 \
     X(PyObj *, PyObject_CallMethodObjArgs, (PyObj *, PyObj *, ...))           \
+    X(PyObj *, PyObject_GetAttr, (PyObj *, PyObj *))                          \
+    X(int, PyObject_SetAttr, (PyObj *, PyObj *, PyObj *))                     \
+    X(char *, PyBytes_AsString, (PyObj *))                                    \
+    X(ptrdiff_t, PyBytes_Size, (PyObj *))                                     \
     X(PyObj *, PyList_New, (ptrdiff_t))                                       \
     X(int, PyList_SetItem, (PyObj *, ptrdiff_t, PyObj *))                     \
     X(PyObj *, PyList_GetItem, (PyObj *, ptrdiff_t))                          \
@@ -774,10 +806,12 @@ static struct {
 #define DECLARE_PYTHON_POINTER(type, name, parameters) type (*name) parameters;
     PYTHON_FUNCTIONS(DECLARE_PYTHON_POINTER)
 #undef DECLARE_PYTHON_POINTER
-    PyObj *none, *list_type, *tuple_type;
+    PyObj *none, *true_, *list_type, *tuple_type;
     /* Interned method names. */
     PyObj *claim_new_slave, *get_log_queue, *get_real, *get_integer, *set_real,
           *set_integer, *do_step, *get_directional_derivative;
+    /* ... and those of the fast paths: methods and attributes. */
+    PyObj *shim_tables, *refresh_outputs, *values, *outputs_stale;
     /* ... and those of Model Exchange (see the top comment). */
     PyObj *begin_model_exchange, *me_sizes, *me_set_time, *me_set_continuous_states,
           *me_get_continuous_states, *me_get_nominals, *me_get_derivatives,
@@ -799,9 +833,10 @@ static void resolve_python(void)
     PYTHON_FUNCTIONS(RESOLVE_PYTHON)
 #undef RESOLVE_PYTHON
     py.none = dlsym(RTLD_DEFAULT, "_Py_NoneStruct");
+    py.true_ = dlsym(RTLD_DEFAULT, "_Py_TrueStruct");
     py.list_type = dlsym(RTLD_DEFAULT, "PyList_Type");
     py.tuple_type = dlsym(RTLD_DEFAULT, "PyTuple_Type");
-    if (py.none == NULL || py.list_type == NULL || py.tuple_type == NULL)
+    if (py.none == NULL || py.true_ == NULL || py.list_type == NULL || py.tuple_type == NULL)
         return;
     gil = py.PyGILState_Ensure();
     py.claim_new_slave = py.PyUnicode_InternFromString("_claim_new_slave");
@@ -812,6 +847,10 @@ static void resolve_python(void)
     py.set_integer = py.PyUnicode_InternFromString("set_integer");
     py.do_step = py.PyUnicode_InternFromString("do_step");
     py.get_directional_derivative = py.PyUnicode_InternFromString("get_directional_derivative");
+    py.shim_tables = py.PyUnicode_InternFromString("_shim_tables");
+    py.refresh_outputs = py.PyUnicode_InternFromString("_refresh_outputs");
+    py.values = py.PyUnicode_InternFromString("values");
+    py.outputs_stale = py.PyUnicode_InternFromString("_outputs_stale");
     py.begin_model_exchange = py.PyUnicode_InternFromString("_begin_model_exchange");
     py.me_sizes = py.PyUnicode_InternFromString("me_sizes");
     py.me_set_time = py.PyUnicode_InternFromString("me_set_time");
@@ -828,6 +867,7 @@ static void resolve_python(void)
         py.PyUnicode_InternFromString("me_completed_integrator_step");
     py_ready = py.claim_new_slave && py.get_log_queue && py.get_real && py.get_integer
                && py.set_real && py.set_integer && py.do_step && py.get_directional_derivative
+               && py.shim_tables && py.refresh_outputs && py.values && py.outputs_stale
                && py.begin_model_exchange && py.me_sizes && py.me_set_time
                && py.me_set_continuous_states && py.me_get_continuous_states
                && py.me_get_nominals && py.me_get_derivatives && py.me_get_event_indicators
@@ -872,6 +912,53 @@ static void release_slave(Shim *s)
     py.PyGILState_Release(gil);
     s->slave = s->log_queue = NULL;
     s->direct_calls = 0;
+    free(s->fast_flags);
+    free(s->fast_low);
+    free(s->fast_high);
+    s->fast_flags = NULL;
+    s->fast_low = s->fast_high = NULL;
+    s->fast_count = 0;
+}
+
+/* The slave's _shim_tables() into the instance (see "Fast paths" in the top
+   comment): three bytes objects, n flags and n low and n high bounds as
+   doubles.  Anything else (None: a slave whose methods the fast paths would
+   bypass) leaves the instance without fast paths.  Call with the GIL held;
+   leaves no Python error set. */
+static void take_fast_tables(Shim *s)
+{
+    PyObj *tables = py.PyObject_CallMethodObjArgs(s->slave, py.shim_tables, NULL);
+    PyObj *flags = NULL, *low = NULL, *high = NULL;
+    ptrdiff_t n = -1;
+    int is_tuple = 0;
+    if (tables != NULL && py.PyObject_IsInstance(tables, py.tuple_type) == 1
+        && py.PyTuple_Size(tables) == 3) {
+        is_tuple = 1;
+        flags = py.PyTuple_GetItem(tables, 0);
+        low = py.PyTuple_GetItem(tables, 1);
+        high = py.PyTuple_GetItem(tables, 2);
+        n = flags ? py.PyBytes_Size(flags) : -1;
+    }
+    if (is_tuple && n > 0 && py.PyBytes_Size(low) == n * (ptrdiff_t)sizeof(double)
+        && py.PyBytes_Size(high) == n * (ptrdiff_t)sizeof(double)) {
+        s->fast_flags = malloc((size_t)n);
+        s->fast_low = malloc((size_t)n * sizeof(double));
+        s->fast_high = malloc((size_t)n * sizeof(double));
+        if (s->fast_flags && s->fast_low && s->fast_high) {
+            memcpy(s->fast_flags, py.PyBytes_AsString(flags), (size_t)n);
+            memcpy(s->fast_low, py.PyBytes_AsString(low), (size_t)n * sizeof(double));
+            memcpy(s->fast_high, py.PyBytes_AsString(high), (size_t)n * sizeof(double));
+            s->fast_count = (size_t)n;
+        } else {
+            free(s->fast_flags);
+            free(s->fast_low);
+            free(s->fast_high);
+            s->fast_flags = NULL;
+            s->fast_low = s->fast_high = NULL;
+        }
+    }
+    py_release(tables);
+    py.PyErr_Clear();
 }
 
 /* Discards an unclaimed slave of this thread before a forwarded call that
@@ -909,6 +996,8 @@ static void take_new_slave(Shim *s, const char *fn)
         s->slave = slave;
         s->log_queue = queue;
         s->direct_calls = !(forward_all != NULL && strcmp(forward_all, "1") == 0);
+        if (s->direct_calls)
+            take_fast_tables(s);
     }
     py.PyGILState_Release(gil);
     if (s->slave != NULL && !s->direct_calls)
@@ -999,6 +1088,119 @@ static void direct_set(Shim *s, const char *fn, PyObj *method, const fmi2ValueRe
     py_release(values);
     py_release(result);
     end_direct_call(s, fn, gil);
+}
+
+/* The flags of Shim.fast_flags, those of fmu_kit.slave's SHIM_* (see "Fast
+   paths" in the top comment). */
+#define FAST_GET_REAL      1u /* get_real returns the stored value            */
+#define FAST_GET_INTEGER   2u /* get_integer returns the stored value         */
+#define FAST_SET_REAL      4u /* set_values stores a value within the bounds  */
+#define FAST_FEEDS_OUTPUTS 8u /* ... and then the outputs are stale           */
+
+/* Whether every reference has `flag`, and so the fast path answers the call
+   as the slave's method would; then `feeds` is whether one of them has
+   FAST_FEEDS_OUTPUTS. */
+static int fast_call(const Shim *s, const fmi2ValueReference vr[], size_t nvr, unsigned flag,
+                     int *feeds)
+{
+    unsigned all = 0;
+    size_t i;
+    if (s->fast_flags == NULL)
+        return 0;
+    for (i = 0; i < nvr; i++) {
+        unsigned flags = vr[i] < s->fast_count ? s->fast_flags[vr[i]] : 0u;
+        if (!(flags & flag))
+            return 0;
+        all |= flags;
+    }
+    *feeds = (all & FAST_FEEDS_OUTPUTS) != 0;
+    return 1;
+}
+
+/* The fast path of get_real / get_integer: the outputs refreshed if they are
+   stale (_refresh_outputs, as the methods do), then the stored values read
+   from the slave's value list. */
+static void fast_get(Shim *s, const char *fn, const fmi2ValueReference vr[], size_t nvr,
+                     fmi2Real reals[], fmi2Integer integers[])
+{
+    int gil = py.PyGILState_Ensure();
+    PyObj *stale = py.PyObject_GetAttr(s->slave, py.outputs_stale);
+    PyObj *values = NULL;
+    size_t i;
+    if (stale != NULL && py.PyObject_IsTrue(stale) == 1)
+        py_release(py.PyObject_CallMethodObjArgs(s->slave, py.refresh_outputs, NULL));
+    py_release(stale);
+    if (py.PyErr_Occurred() == NULL)
+        values = py.PyObject_GetAttr(s->slave, py.values);
+    for (i = 0; values != NULL && i < nvr; i++) {
+        PyObj *item = py.PyList_GetItem(values, (ptrdiff_t)vr[i]);
+        if (item == NULL)
+            break;
+        if (reals != NULL) {
+            reals[i] = py.PyFloat_AsDouble(item);
+            if (reals[i] == -1.0 && py.PyErr_Occurred() != NULL)
+                break;
+        } else {
+            integers[i] = (fmi2Integer)py.PyLong_AsLong(item);
+            if (integers[i] == -1 && py.PyErr_Occurred() != NULL)
+                break;
+        }
+    }
+    py_release(values);
+    end_direct_call(s, fn, gil);
+}
+
+/* The fast path of set_values: when every value lies within its bounds (NaN
+   and +-inf never do), all are stored in the slave's value list, and the
+   outputs made stale if one of them feeds them; 0 (nothing done) otherwise. */
+static int fast_set_real(Shim *s, const fmi2ValueReference vr[], size_t nvr,
+                         const fmi2Real value[], int feeds)
+{
+    int gil;
+    PyObj *values;
+    size_t i;
+    for (i = 0; i < nvr; i++)
+        if (!(s->fast_low[vr[i]] <= value[i] && value[i] <= s->fast_high[vr[i]]))
+            return 0;
+    gil = py.PyGILState_Ensure();
+    values = py.PyObject_GetAttr(s->slave, py.values);
+    for (i = 0; values != NULL && i < nvr; i++) {
+        PyObj *item = py.PyFloat_FromDouble(value[i]);
+        if (item == NULL || py.PyList_SetItem(values, (ptrdiff_t)vr[i], item) != 0)
+            break;
+    }
+    if (feeds && py.PyErr_Occurred() == NULL)
+        py.PyObject_SetAttr(s->slave, py.outputs_stale, py.true_);
+    py_release(values);
+    end_direct_call(s, "fmi2SetReal", gil);
+    return 1;
+}
+
+/* fmi2GetReal, fmi2GetInteger and fmi2SetReal of a direct instance: the fast
+   path where it answers the call, else the slave's method. */
+static void get_reals(Shim *s, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[])
+{
+    int feeds;
+    if (fast_call(s, vr, nvr, FAST_GET_REAL, &feeds))
+        fast_get(s, "fmi2GetReal", vr, nvr, value, NULL);
+    else
+        direct_get(s, "fmi2GetReal", py.get_real, vr, nvr, value, NULL);
+}
+
+static void get_integers(Shim *s, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[])
+{
+    int feeds;
+    if (fast_call(s, vr, nvr, FAST_GET_INTEGER, &feeds))
+        fast_get(s, "fmi2GetInteger", vr, nvr, NULL, value);
+    else
+        direct_get(s, "fmi2GetInteger", py.get_integer, vr, nvr, NULL, value);
+}
+
+static void set_reals(Shim *s, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[])
+{
+    int feeds;
+    if (!(fast_call(s, vr, nvr, FAST_SET_REAL, &feeds) && fast_set_real(s, vr, nvr, value, feeds)))
+        direct_set(s, "fmi2SetReal", py.set_real, vr, nvr, value, NULL);
 }
 
 /* do_step: fmi2OK if it returned True, fmi2Discard if False (as pythonfmu). */
@@ -1933,12 +2135,9 @@ fmi2Status fmi2Reset(fmi2Component c)
         return finish_call(s, fmi2OK, KEEP_STATE, KEEP_STATE);                      \
     }
 
-DEFINE_DIRECT_VALUE_ACCESS(GetReal,    fmi2Real,          MASK_GET,
-                           direct_get(s, "fmi2GetReal", py.get_real, vr, nvr, value, NULL))
-DEFINE_DIRECT_VALUE_ACCESS(GetInteger, fmi2Integer,       MASK_GET,
-                           direct_get(s, "fmi2GetInteger", py.get_integer, vr, nvr, NULL, value))
-DEFINE_DIRECT_VALUE_ACCESS(SetReal,    const fmi2Real,    MASK_SET_REAL,
-                           direct_set(s, "fmi2SetReal", py.set_real, vr, nvr, value, NULL))
+DEFINE_DIRECT_VALUE_ACCESS(GetReal,    fmi2Real,          MASK_GET, get_reals(s, vr, nvr, value))
+DEFINE_DIRECT_VALUE_ACCESS(GetInteger, fmi2Integer,       MASK_GET, get_integers(s, vr, nvr, value))
+DEFINE_DIRECT_VALUE_ACCESS(SetReal,    const fmi2Real,    MASK_SET_REAL, set_reals(s, vr, nvr, value))
 DEFINE_DIRECT_VALUE_ACCESS(SetInteger, const fmi2Integer, MASK_SET,
                            direct_set(s, "fmi2SetInteger", py.set_integer, vr, nvr, NULL, value))
 

@@ -445,7 +445,7 @@ class FmuSlave(Fmi2Slave):
         saved = self.state
         try:
             self.advance(step_size)
-            failure = self._non_finite_state()
+            failure = None if _isfinite(sum(self.state)) else self._non_finite_state()  # (the usual case inline)
         except Exception as exc:  # never let pythonfmu turn this into fmi2Fatal
             failure = f"exception {exc!r}"
         if failure is not None:
@@ -930,7 +930,7 @@ class FmuSlave(Fmi2Slave):
         except Exception as exc:  # never let pythonfmu turn this into fmi2Fatal
             failure = f"computing the outputs failed: {exc!r}"
         else:
-            k = _first_non_finite(outputs)
+            k = None if _isfinite(sum(outputs)) else _first_non_finite(outputs)  # (the usual case inline)
             if k is None:
                 if self._output_slice is not None:
                     self.values[self._output_slice] = outputs

@@ -57,6 +57,7 @@ with fmi2Error naming it and its value.
 
 from __future__ import annotations
 
+import operator
 from typing import NamedTuple
 
 from fmu_kit.slave import FmuSlave
@@ -240,11 +241,14 @@ class TrackModuleSlave(FmuSlave):
         super().__init__(**kwargs)
         vr = self.vr
         self._inputs = tuple(vr[name] for name in ("v_x", "v_y", "omega_z", "G", "M_pitch"))
-        self._drive = tuple(vr[name] for name in ("tau_drive", "dtau_drive_domega_drive", "dtau_drive_domega_other"))
-        self._speeds = tuple(vr[name] for name in ("omega_drive_now", "omega_drive_ref", "omega_other_now",
-                                                   "omega_other_ref"))
+        self._input_values = operator.itemgetter(*self._inputs)  # (the values of the inputs in one C call)
+        self._drive = operator.itemgetter(*(vr[name] for name in ("tau_drive", "dtau_drive_domega_drive",
+                                                                  "dtau_drive_domega_other", "omega_drive_now",
+                                                                  "omega_drive_ref", "omega_other_now",
+                                                                  "omega_other_ref")))
         self._v_belt_cmd = vr["v_belt_cmd"]
         self._tau_drive = vr["tau_drive"]
+        self._omega_drive = vr["omega_drive"]
         self._F_L = self._output_position[vr["F_L"]]
 
     def build_model(self):
@@ -259,6 +263,7 @@ class TrackModuleSlave(FmuSlave):
         self.model = Track(parameters)
         self.drive_mode = value("drive_mode")
         self.radius = 0.5 * parameters.D_drive
+        self._no_wheels = (0.0,) * (MAX_WHEELS - parameters.n)  # the loads of the wheels beyond n
         return []
 
     def start_states(self):
@@ -287,17 +292,15 @@ class TrackModuleSlave(FmuSlave):
         return omega * self.radius, abs(force) * self.model.sin_alpha
 
     def compute_outputs(self):
-        values = self.values
-        inputs = [values[i] for i in self._inputs]
+        inputs, model, radius = self._input_values(self.values), self.model, self.radius
         v_belt, unloading = self._belt_speed(*inputs)
-        r = self.model.respond(*inputs, v_belt, unloading)
+        r = model.respond(*inputs, v_belt, unloading)
+        wheel_loads = r.wheel_loads
         derivatives, sprocket_admittance = step_derivatives(
-            self.model, r.wheel_loads, inputs[0], inputs[1], inputs[2], v_belt, self.state.derivative_step,
+            model, wheel_loads, inputs[0], inputs[1], inputs[2], v_belt, self.state.derivative_step,
             self.drive_mode == DRIVE_TORQUE)
-        wheel_loads = r.wheel_loads + (0.0,) * (MAX_WHEELS - len(r.wheel_loads))
-        return (r.F_L, r.F_T, r.M_z, r.x_G, r.C_G, v_belt / self.radius, v_belt,
-                r.F_L * self.radius, r.e_x, r.e_y) + tuple(derivatives) + (
-                sprocket_admittance,) + wheel_loads + (r.n_contact,)
+        return (r.F_L, r.F_T, r.M_z, r.x_G, r.C_G, v_belt / radius, v_belt, r.F_L * radius, r.e_x, r.e_y,
+                *derivatives, sprocket_admittance, *wheel_loads, *self._no_wheels, r.n_contact)
 
     def analytic_derivatives(self):
         """Forces, sprocket and belt speed, reaction torque and wheel loads (:mod:`track_fmu.partials`).
@@ -357,7 +360,5 @@ class TrackModuleSlave(FmuSlave):
 
     def advance(self, step):
         """Start a new step: the belt speed now is its start, the drive torque at the drive line's speeds is held."""
-        values = self.values
-        tau, slope, slope_other = (values[i] for i in self._drive)
-        self.state = BeltStep(self.current("omega_drive"),
-                              drive_torque(tau, slope, slope_other, *(values[i] for i in self._speeds)), step, 1)
+        values = self.values  # the outputs are those of the inputs set now (do_step refreshed them)
+        self.state = BeltStep(values[self._omega_drive], drive_torque(*self._drive(values)), step, 1)

@@ -195,8 +195,8 @@ class ChassisSlave(FmuSlave):
                    s.roll, s.pitch, s.heave))
 
     def _forces(self) -> list[TrackForces]:
-        values = self.values
-        return [TrackForces._make(inputs_of(values)) for inputs_of in self._track_forces]
+        values, (left, right) = self.values, self._track_forces
+        return [tuple.__new__(TrackForces, left(values)), tuple.__new__(TrackForces, right(values))]  # (in C)
 
     def continuous_states(self):
         return self.state[:12]

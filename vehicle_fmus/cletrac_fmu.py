@@ -184,7 +184,7 @@ class CletracTransmissionSlave(FmuSlave):
         self._inputs = operator.itemgetter(*(self.vr[name] for name in INPUT_NAMES))
 
     def _input_values(self) -> Inputs:
-        return Inputs._make(self._inputs(self.values))
+        return tuple.__new__(Inputs, self._inputs(self.values))  # (in C, not through the interpreted _make)
 
     def build_model(self):
         value = self.value

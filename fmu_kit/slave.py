@@ -22,7 +22,10 @@ What the base class guarantees to an FMI host:
 - outputs are computed lazily from the inputs set at the current
   communication point, so a Gauss-Seidel master reads outputs that reflect
   the inputs it has just set (the direct feedthrough of ModelStructure);
-  setting an input that no output depends on directly recomputes nothing;
+  setting an input that no output depends on directly recomputes nothing
+  (nor, in Co-Simulation, one that only the outputs the shell names in
+  ``MODEL_EXCHANGE_FEEDTHROUGH`` depend on: their dependencies hold in Model
+  Exchange only);
 - a non-finite value, a parameter set after initialisation or an output set
   at all is refused with an error log naming the variable and the value; the
   old value stays.  So are a value reference that names no variable and one
@@ -81,7 +84,7 @@ _isfinite = math.isfinite
 FMI2_INTEGER_RANGE = (-2**31, 2**31 - 1)
 """The values of an fmi2Integer (a C int of 32 bits)."""
 
-SHIM_GET_REAL, SHIM_GET_INTEGER, SHIM_SET_REAL, SHIM_FEEDS_OUTPUTS = 1, 2, 4, 8
+SHIM_GET_REAL, SHIM_GET_INTEGER, SHIM_SET_REAL, SHIM_FEEDS_CO_SIMULATION, SHIM_FEEDS_MODEL_EXCHANGE = 1, 2, 4, 8, 16
 """The flags of :meth:`FmuSlave._shim_tables` (the FAST_* of ``fmu_build/shim/fmi2_shim.c``)."""
 
 _LARGEST = sys.float_info.max
@@ -247,6 +250,10 @@ class FmuSlave(Fmi2Slave):
     STATE: type = NoState
     CONTINUOUS_STATES: tuple[ContinuousState, ...] = ()
     EVENT_INDICATORS: int = 0
+    MODEL_EXCHANGE_FEEDTHROUGH: frozenset = frozenset()
+    """The outputs whose declared dependencies on inputs (``depends_on``, the one ModelStructure of both
+    interfaces) hold in Model Exchange only: in Co-Simulation they are functions of the states, and setting
+    those inputs leaves them up to date (no recomputation)."""
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -258,10 +265,9 @@ class FmuSlave(Fmi2Slave):
         self._integer = [v.type == INTEGER for v in variables]
         self._real_refs = frozenset(vr for vr, integer in enumerate(self._integer) if not integer)
         self._integer_refs = frozenset(vr for vr, integer in enumerate(self._integer) if integer)
-        feeding = {name for v in variables for name in v.depends_on}
-        self._feeds_outputs = [v.name in feeding or v.causality == PARAMETER for v in variables]
+        self.model_exchange = False  # set by the FMI shim for an instance of Model Exchange
+        self._set_feedthrough()
         real_inputs = [v.causality == INPUT and v.type != INTEGER for v in variables]
-        self._feeding_inputs = {i for i, real in enumerate(real_inputs) if real and self._feeds_outputs[i]}
         self._low: List[float] = []  # set_values' fast path: a real input's declared range (the finite
         self._high: List[float] = []  # doubles where none is declared, so NaN and +-inf fail); no value
         for v, real in zip(variables, real_inputs):  # passes for the other variables
@@ -281,7 +287,6 @@ class FmuSlave(Fmi2Slave):
         self.state = self.STATE._make(defaults.get(name, 0.0) for name in self.STATE._fields)  # 0 where none
         self.initialized = False
         self.model = None
-        self.model_exchange = False  # set by the FMI shim for an instance of Model Exchange
         self.time = 0.0  # the time of Model Exchange (fmi2SetTime)
         self.modes: Tuple[int, ...] = ()  # the discrete states of Model Exchange, switched in event mode
         self._state_refs = [self.vr[c.variable] for c in self.CONTINUOUS_STATES]
@@ -296,6 +301,19 @@ class FmuSlave(Fmi2Slave):
         self._pin_entry_namespace()
         self.set_real = self.set_values  # see set_real
         _new_slaves[threading.get_ident()] = weakref.ref(self)
+
+    def _feedthrough(self, model_exchange: bool) -> List[bool]:
+        """Per variable, whether setting it changes outputs in the interface: a parameter, or an input an output
+        depends on directly (:data:`MODEL_EXCHANGE_FEEDTHROUGH` aside in Co-Simulation)."""
+        feeding = {name for v in self.VARIABLES if model_exchange or v.name not in self.MODEL_EXCHANGE_FEEDTHROUGH
+                   for name in v.depends_on}
+        return [v.name in feeding or v.causality == PARAMETER for v in self.VARIABLES]
+
+    def _set_feedthrough(self) -> None:
+        """The variables whose sets make the outputs stale, for the instance's interface."""
+        self._feeds_outputs = self._feedthrough(self.model_exchange)
+        self._feeding_inputs = {vr for vr, (v, feeds) in enumerate(zip(self.VARIABLES, self._feeds_outputs))
+                                if feeds and v.causality == INPUT and v.type != INTEGER}
 
     def _pin_entry_namespace(self) -> None:
         """Hold one reference to the globals of the pythonfmu entry module, never released.
@@ -604,8 +622,9 @@ class FmuSlave(Fmi2Slave):
         local), :data:`SHIM_GET_INTEGER` where :meth:`get_integer` does (an
         Integer variable), :data:`SHIM_SET_REAL` where :meth:`set_values`'
         fast path stores the value when it lies within the range (a real
-        input whose bounds are doubles exactly), :data:`SHIM_FEEDS_OUTPUTS`
-        where storing it makes the outputs stale; then the low and the high
+        input whose bounds are doubles exactly), :data:`SHIM_FEEDS_CO_SIMULATION`
+        and :data:`SHIM_FEEDS_MODEL_EXCHANGE` where storing it makes the
+        outputs stale in that interface; then the low and the high
         bounds of that fast path as doubles (native byte order).  None when
         the class replaces one of those methods: the shim then calls them.
         """
@@ -614,13 +633,16 @@ class FmuSlave(Fmi2Slave):
                 or kind.set_values is not FmuSlave.set_values):
             return None
         flags = bytearray(len(self.values))
-        for vr, (integer, low, high) in enumerate(zip(self._integer, self._low, self._high)):
+        feeds = zip(self._feedthrough(False), self._feedthrough(True))
+        for vr, (integer, low, high, (co_simulation, model_exchange)) in enumerate(zip(self._integer, self._low,
+                                                                                        self._high, feeds)):
             if integer:
                 flags[vr] |= SHIM_GET_INTEGER
             elif vr < self._first_local:
                 flags[vr] |= SHIM_GET_REAL
-            if low <= high and float(low) == low and float(high) == high:
-                flags[vr] |= SHIM_SET_REAL | (SHIM_FEEDS_OUTPUTS if vr in self._feeding_inputs else 0)
+            if low <= high and float(low) == low and float(high) == high:  # a real input, bounds as doubles
+                flags[vr] |= (SHIM_SET_REAL | (SHIM_FEEDS_CO_SIMULATION if co_simulation else 0)
+                              | (SHIM_FEEDS_MODEL_EXCHANGE if model_exchange else 0))
         return bytes(flags), array.array("d", self._low).tobytes(), array.array("d", self._high).tobytes()
 
     def _real_variable(self, vr: int) -> bool:
@@ -729,6 +751,7 @@ class FmuSlave(Fmi2Slave):
     def _begin_model_exchange(self) -> None:
         """This instance is one of Model Exchange (the shim says so right after fmi2Instantiate, fmi2Reset)."""
         self.model_exchange = True
+        self._set_feedthrough()
         self._outputs_stale = True
 
     def me_sizes(self) -> Tuple[int, int]:

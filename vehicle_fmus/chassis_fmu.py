@@ -11,7 +11,8 @@ any communication step.  Equations, frames and signs: the module docstring of
 In Co-Simulation every output is a function of the states only (the
 accelerations ``a_x, a_y`` and, with ``quasi_static = 1``, the loads are those
 of the last step): no output that a track reads depends directly on an input,
-so a Gauss-Seidel master reads the chassis first.  ``a_x, a_y`` are 0 before
+so a Gauss-Seidel master reads the chassis first, and setting the forces
+recomputes no output (``MODEL_EXCHANGE_FEEDTHROUGH``).  ``a_x, a_y`` are 0 before
 the first step.  In Model Exchange the continuous states are X, Y, psi, u, v,
 r, heave, roll, pitch (outputs) and the vertical rates ``heave_rate,
 roll_rate, pitch_rate`` (locals), integrated by the host under the forces at
@@ -157,6 +158,7 @@ class ChassisSlave(FmuSlave):
     VARIABLES = VARIABLES
     STATE = ChassisState
     CONTINUOUS_STATES = CONTINUOUS_STATES
+    MODEL_EXCHANGE_FEEDTHROUGH = frozenset({"a_x", "a_y"})  # those of the last step in Co-Simulation
     description = "Rigid-body chassis of a tracked vehicle on two track modules (Thuvesen 1997, Fig. 5.1)"
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=1e-3)
 

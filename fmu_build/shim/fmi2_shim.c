@@ -147,7 +147,7 @@
  * (fmu_kit.slave.FmuSlave._shim_tables: per value reference whether
  * get_real or get_integer returns the stored value, whether set_values
  * stores a value within the variable's bounds and whether that makes the
- * outputs stale, and those bounds).  An fmi2GetReal or fmi2GetInteger whose
+ * outputs stale, in Co-Simulation and in Model Exchange, and those bounds).  An fmi2GetReal or fmi2GetInteger whose
  * references all qualify then calls the slave's _refresh_outputs() only if
  * its _outputs_stale is true (as get_real does) and reads the values from
  * the slave's list `values` itself; an fmi2SetReal whose references all
@@ -1092,14 +1092,15 @@ static void direct_set(Shim *s, const char *fn, PyObj *method, const fmi2ValueRe
 
 /* The flags of Shim.fast_flags, those of fmu_kit.slave's SHIM_* (see "Fast
    paths" in the top comment). */
-#define FAST_GET_REAL      1u /* get_real returns the stored value            */
-#define FAST_GET_INTEGER   2u /* get_integer returns the stored value         */
-#define FAST_SET_REAL      4u /* set_values stores a value within the bounds  */
-#define FAST_FEEDS_OUTPUTS 8u /* ... and then the outputs are stale           */
+#define FAST_GET_REAL        1u /* get_real returns the stored value            */
+#define FAST_GET_INTEGER     2u /* get_integer returns the stored value         */
+#define FAST_SET_REAL        4u /* set_values stores a value within the bounds  */
+#define FAST_FEEDS_CS        8u /* ... and then the outputs are stale in       */
+#define FAST_FEEDS_ME       16u /*     Co-Simulation, in Model Exchange        */
 
 /* Whether every reference has `flag`, and so the fast path answers the call
-   as the slave's method would; then `feeds` is whether one of them has
-   FAST_FEEDS_OUTPUTS. */
+   as the slave's method would; then `feeds` is whether setting one of them
+   makes the outputs stale in the instance's interface. */
 static int fast_call(const Shim *s, const fmi2ValueReference vr[], size_t nvr, unsigned flag,
                      int *feeds)
 {
@@ -1113,7 +1114,7 @@ static int fast_call(const Shim *s, const fmi2ValueReference vr[], size_t nvr, u
             return 0;
         all |= flags;
     }
-    *feeds = (all & FAST_FEEDS_OUTPUTS) != 0;
+    *feeds = (all & (s->model_exchange ? FAST_FEEDS_ME : FAST_FEEDS_CS)) != 0;
     return 1;
 }
 

@@ -29,6 +29,8 @@ from __future__ import annotations
 import math
 from typing import Final, NamedTuple, Sequence
 
+from .load_distribution import LoadRun, run_load
+
 SPIN_POLE_LIMIT: Final = 1.0e6
 """|e_x|, |e_y| are clamped to this many metres when omega_z is (nearly) zero."""
 
@@ -42,14 +44,6 @@ def _slip_speed(s_L: float, s_T: float, square: float) -> float:
     math.sqrt compiles to one C call (``setup.py``), math.hypot to a Python call.
     """
     return math.sqrt(square) if square < _SQUARE_LIMIT else math.hypot(s_L, s_T)
-
-
-class GroundForces(NamedTuple):
-    """Force and moment of the ground on the track at C, in the track frame."""
-
-    F_L: float
-    F_T: float
-    M_z: float
 
 
 class ForceJacobian(NamedTuple):
@@ -81,28 +75,62 @@ def ground_forces(
     mu_L: float,
     mu_T: float,
     v_s: float,
-) -> GroundForces:
-    """Sum of the per-contact-point friction forces (eqs. 3.3, 3.4, 3.12-3.16)."""
+) -> tuple[float, float, float]:
+    """``(F_L, F_T, M_z)`` at C: the sum of the per-contact-point friction forces (eqs. 3.3, 3.4, 3.12-3.16)."""
     s_L = v_x - v_belt
     s_L_sq = s_L * s_L
     v_s_sq = v_s * v_s
-    sum_L = 0.0  # sum G_q / d_q            (times -mu_L s_L gives F_L)
-    sum_T = 0.0  # sum G_q s_T / d_q        (times -mu_T gives F_T)
-    sum_M = 0.0  # sum x_q G_q s_T / d_q    (times -mu_T gives M_z)
-    for x, g in zip(positions, loads):
-        if g == 0.0:
-            continue
-        s_T = v_y + omega_z * x
-        square = s_L_sq + s_T * s_T
-        d = _slip_speed(s_L, s_T, square) if square > v_s_sq else v_s
-        w = g / d
-        sum_L += w
-        w_T = w * s_T
-        sum_T += w_T
-        sum_M += w_T * x
-    # tuple.__new__ is what the NamedTuple's own __new__ calls: the same object, made
-    # in C instead of through that interpreted __new__ (a third of Track.respond's cost)
-    return tuple.__new__(GroundForces, (-mu_L * s_L * sum_L, -mu_T * sum_T, -mu_T * sum_M))
+    sums = (0.0, 0.0, 0.0)
+    for q in range(len(positions)):  # index loops: native floats in compiled code, no iterator
+        sums = _contact(sums, positions[q], loads[q], s_L, s_L_sq, v_y, omega_z, v_s, v_s_sq)
+    return _resultant(sums, s_L, mu_L, mu_T)
+
+
+def run_forces(
+    positions: tuple[float, ...],
+    run: LoadRun,
+    v_x: float,
+    v_y: float,
+    omega_z: float,
+    v_belt: float,
+    mu_L: float,
+    mu_T: float,
+    v_s: float,
+) -> tuple[float, float, float]:
+    """:func:`ground_forces` for the wheel loads of ``run`` (:data:`track_fmu.load_distribution.LoadRun`).
+
+    The same sums over the same contact points in the same order (the wheels
+    outside the run carry nothing and add nothing), with no list of loads.
+    """
+    s_L = v_x - v_belt
+    s_L_sq = s_L * s_L
+    v_s_sq = v_s * v_s
+    sums = (0.0, 0.0, 0.0)
+    for q in range(run[0], run[1] + 1):
+        sums = _contact(sums, positions[q], run_load(positions, run, q), s_L, s_L_sq, v_y, omega_z, v_s, v_s_sq)
+    return _resultant(sums, s_L, mu_L, mu_T)
+
+
+def _contact(sums: tuple[float, float, float], x: float, g: float, s_L: float, s_L_sq: float, v_y: float,
+             omega_z: float, v_s: float, v_s_sq: float) -> tuple[float, float, float]:
+    """The sums ``(sum G_q/d_q, sum G_q s_T/d_q, sum x_q G_q s_T/d_q)`` with the point at ``x_q`` added.
+
+    ``d_q = max(|s_q|, v_s)`` (eqs. 3.3-3.4); a point without load adds nothing.
+    """
+    if g == 0.0:
+        return sums
+    s_T = v_y + omega_z * x
+    square = s_L_sq + s_T * s_T
+    d = _slip_speed(s_L, s_T, square) if square > v_s_sq else v_s
+    w = g / d
+    w_T = w * s_T
+    return sums[0] + w, sums[1] + w_T, sums[2] + w_T * x
+
+
+def _resultant(sums: tuple[float, float, float], s_L: float, mu_L: float, mu_T: float
+               ) -> tuple[float, float, float]:
+    """``(F_L, F_T, M_z) = (-mu_L s_L, -mu_T, -mu_T)`` times the sums of :func:`_contact`."""
+    return -mu_L * s_L * sums[0], -mu_T * sums[1], -mu_T * sums[2]
 
 
 def longitudinal_force(

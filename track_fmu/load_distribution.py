@@ -90,6 +90,22 @@ def contact_positions(length: float, n_wheels: int) -> tuple[float, ...]:
     return tuple(0.5 * length - q * pitch for q in range(n_wheels))
 
 
+LoadRun = tuple[int, int, float, float, float, float, float]
+"""Wheel loads as the run of wheels in contact: ``(first, last, mean, mean_load, slope, load_first, load_last)``.
+
+The wheels ``first..last`` carry load (module docstring), the others none;
+wheel ``first`` carries ``load_first``, wheel ``last`` ``load_last`` (that
+one where ``first == last``), and the wheels between them the linear profile
+``mean_load + slope (x_q - mean)``.  A tuple of native values: compiled, it
+is passed by value, with no object and no list of boxed floats made for it
+(:func:`run_load`, :func:`run_loads`).
+"""
+
+
+_REFUSED: Final[LoadRun] = (-1, 0, 0.0, 0.0, 0.0, 0.0, 0.0)
+"""No run: ``first`` < 0 says that the run tried is not the solution (:func:`_fill`)."""
+
+
 def wheel_loads(
     positions: tuple[float, ...],
     total_load: float,
@@ -107,66 +123,101 @@ def wheel_loads(
     and n.  Beyond the front (rear) wheel the whole load is on it.  ``G <= 0``
     means the track is off the ground: every load is zero.
     """
+    return run_loads(positions, load_run(positions, total_load, pitch_moment, end_unloading))
+
+
+def load_run(positions: tuple[float, ...], total_load: float, pitch_moment: float,
+             end_unloading: float) -> LoadRun:
+    """The loads of :func:`wheel_loads` as the run of wheels in contact (:data:`LoadRun`)."""
     n = len(positions)
-    loads = [0.0] * n
     if not total_load > 0.0:
-        return loads
+        return 0, 0, 0.0, 0.0, 0.0, 0.0, 0.0
     if pitch_moment >= total_load * positions[0]:
-        loads[0] = total_load
-        return loads
+        return 0, 0, 0.0, 0.0, 0.0, total_load, total_load
     if pitch_moment <= total_load * positions[n - 1]:
-        loads[n - 1] = total_load
-        return loads
+        return n - 1, n - 1, 0.0, 0.0, 0.0, total_load, total_load
     # First exactly, then with a rounding slack on the loads in contact (clipped at 0), so that
     # where a wheel lifts a load of -1e-17 N cannot leave every run refused.
     slack = _LIFT_TOLERANCE * (total_load + 2.0 * end_unloading)
-    for tolerance in (0.0, slack):
-        if _fill(loads, positions, total_load, pitch_moment, end_unloading, 0, n - 1, tolerance, slack):
-            return loads  # every wheel in contact: the common case
-        # Lift-off: try the side the load leans to first (only a matter of speed).
-        for side in range(2):
-            if (side == 0) == (pitch_moment >= 0.0):
-                if _front_runs(loads, positions, total_load, pitch_moment, end_unloading, tolerance, slack):
-                    return loads
-            elif _rear_runs(loads, positions, total_load, pitch_moment, end_unloading, tolerance, slack):
-                return loads
+    run = _contact_run(positions, total_load, pitch_moment, end_unloading, 0.0, slack)
+    if run[0] >= 0:
+        return run
+    run = _contact_run(positions, total_load, pitch_moment, end_unloading, slack, slack)
+    if run[0] >= 0:
+        return run
     # Not reached (the solution exists and is unique): the lever rule between the two wheels
     # that bracket x_G still gives non-negative loads with the resultant and the moment.
     q = 0
     while q < n - 2 and pitch_moment < total_load * positions[q + 1]:
         q += 1
     share = (pitch_moment - total_load * positions[q + 1]) / (positions[q] - positions[q + 1])
-    loads[q] = share
-    loads[q + 1] = total_load - share
-    return loads
+    return q, q + 1, 0.0, 0.0, 0.0, share, total_load - share
 
 
-def _front_runs(loads: list[float], positions: tuple[float, ...], total_load: float, pitch_moment: float,
-                end_unloading: float, tolerance: float, slack: float) -> bool:
+def run_load(positions: tuple[float, ...], run: LoadRun, q: int) -> float:
+    """The load ``G_q`` of wheel ``q`` (0: the front wheel) in the run ``run``."""
+    first, last, mean, mean_load, slope, load_first, load_last = run
+    if q == last:
+        return load_last
+    if q == first:
+        return load_first
+    if first < q < last:
+        return mean_load + slope * (positions[q] - mean)
+    return 0.0
+
+
+def run_loads(positions: tuple[float, ...], run: LoadRun) -> list[float]:
+    """Every wheel's load in the run ``run``, front to rear."""
+    return [run_load(positions, run, q) for q in range(len(positions))]
+
+
+def _contact_run(positions: tuple[float, ...], total_load: float, pitch_moment: float, end_unloading: float,
+                 tolerance: float, slack: float) -> LoadRun:
+    """The run of wheels in contact: every wheel, else the runs of lift-off (``first`` < 0: none passed)."""
+    n = len(positions)
+    run = _fill(positions, total_load, pitch_moment, end_unloading, 0, n - 1, tolerance, slack)
+    if run[0] >= 0:
+        return run  # every wheel in contact: the common case
+    # Lift-off: try the side the load leans to first (only a matter of speed).
+    if pitch_moment >= 0.0:
+        run = _front_runs(positions, total_load, pitch_moment, end_unloading, tolerance, slack)
+        if run[0] >= 0:
+            return run
+        return _rear_runs(positions, total_load, pitch_moment, end_unloading, tolerance, slack)
+    run = _rear_runs(positions, total_load, pitch_moment, end_unloading, tolerance, slack)
+    if run[0] >= 0:
+        return run
+    return _front_runs(positions, total_load, pitch_moment, end_unloading, tolerance, slack)
+
+
+def _front_runs(positions: tuple[float, ...], total_load: float, pitch_moment: float,
+                end_unloading: float, tolerance: float, slack: float) -> LoadRun:
     """Runs that keep the front, 1..k and 2..k, for p rising forward: the longest first."""
     for last in range(len(positions) - 2, 0, -1):
         for first in range(2):
-            if first < last and _fill(loads, positions, total_load, pitch_moment, end_unloading,
-                                      first, last, tolerance, slack):
-                return True
-    return False
+            if first < last:
+                run = _fill(positions, total_load, pitch_moment, end_unloading, first, last, tolerance, slack)
+                if run[0] >= 0:
+                    return run
+    return _REFUSED
 
 
-def _rear_runs(loads: list[float], positions: tuple[float, ...], total_load: float, pitch_moment: float,
-               end_unloading: float, tolerance: float, slack: float) -> bool:
+def _rear_runs(positions: tuple[float, ...], total_load: float, pitch_moment: float,
+               end_unloading: float, tolerance: float, slack: float) -> LoadRun:
     """Runs that keep the rear, k..n and k..n-1, for p falling forward: the longest first."""
     n = len(positions)
     for first in range(1, n - 1):
         for last in range(n - 1, n - 3, -1):
-            if first < last and _fill(loads, positions, total_load, pitch_moment, end_unloading,
-                                      first, last, tolerance, slack):
-                return True
-    return False
+            if first < last:
+                run = _fill(positions, total_load, pitch_moment, end_unloading, first, last, tolerance, slack)
+                if run[0] >= 0:
+                    return run
+    return _REFUSED
 
 
-def _fill(loads: list[float], positions: tuple[float, ...], total_load: float, pitch_moment: float,
-          end_unloading: float, first: int, last: int, tolerance: float, slack: float) -> bool:
-    """Try the wheels ``first..last`` in contact: write their loads and say True if that is the solution.
+def _fill(positions: tuple[float, ...], total_load: float, pitch_moment: float, end_unloading: float,
+          first: int, last: int, tolerance: float, slack: float) -> LoadRun:
+    """Try the wheels ``first..last`` in contact: their run if that is the solution (else ``first`` < 0).
 
     The profile ``p`` over the run carries ``G`` plus the unloading of wheel 1
     or n where the run holds it, with the moment that leaves ``G x_G`` once
@@ -188,28 +239,22 @@ def _fill(loads: list[float], positions: tuple[float, ...], total_load: float, p
     load_first = mean_load + slope * (x_first - mean) - front
     load_last = mean_load + slope * (x_last - mean) - rear
     if load_first < -tolerance or load_last < -tolerance:
-        return False
+        return _REFUSED
     if first > 0:
         if mean_load + slope * (positions[0] - mean) - end_unloading > slack:
-            return False
+            return _REFUSED
         if first > 1 and mean_load + slope * (positions[first - 1] - mean) > slack:
-            return False
+            return _REFUSED
         if first > 1 and mean_load + slope * (positions[1] - mean) > slack:
-            return False
+            return _REFUSED
     if last < n - 1:
         if mean_load + slope * (positions[n - 1] - mean) - end_unloading > slack:
-            return False
+            return _REFUSED
         if last < n - 2 and mean_load + slope * (positions[last + 1] - mean) > slack:
-            return False
+            return _REFUSED
         if last < n - 2 and mean_load + slope * (positions[n - 2] - mean) > slack:
-            return False
-    for q in range(n):
-        loads[q] = 0.0
-    for q in range(first + 1, last):
-        loads[q] = mean_load + slope * (positions[q] - mean)
-    loads[first] = max(load_first, 0.0)
-    loads[last] = max(load_last, 0.0)
-    return True
+            return _REFUSED
+    return first, last, mean, mean_load, slope, max(load_first, 0.0), max(load_last, 0.0)
 
 
 def _profile(positions: tuple[float, ...], first: int, last: int, carried: float,

@@ -22,8 +22,9 @@ import math
 from dataclasses import dataclass
 from typing import Final, NamedTuple, Sequence
 
-from .friction import ForceJacobian, GroundForces, damping_matrix, force_jacobian, ground_forces, spin_pole
-from .load_distribution import contact_positions, load_centre, load_centre_parameter, wheel_loads
+from .friction import ForceJacobian, damping_matrix, force_jacobian, ground_forces, run_forces, spin_pole
+from .load_distribution import (LoadRun, contact_positions, load_centre, load_centre_parameter, load_run, run_loads,
+                                wheel_loads)
 
 DRIVE_TORQUE = 0
 """drive_mode 0: the sprocket torque is the input, the belt speed a state (eq. 3.17 dynamic)."""
@@ -33,6 +34,10 @@ DRIVE_VELOCITY = 1
 _TENSION_TOLERANCE: Final = 1e-12
 """Relative tolerance (of G) on the end-wheel unloading dG in the tension iteration."""
 _TENSION_MAX_ITERATIONS: Final = 50
+
+_NEW_TUPLE: Final = tuple.__new__
+"""What a NamedTuple's own ``__new__`` calls: the result made in C, not through that interpreted ``__new__``,
+and called as this object, not looked up on ``tuple`` at every call."""
 
 
 @dataclass(frozen=True)
@@ -127,7 +132,7 @@ class Track:
         return wheel_loads(self.positions, total_load, pitch_moment, end_unloading)
 
     def friction(self, loads: Sequence[float], v_x: float, v_y: float, omega_z: float, v_belt: float
-                 ) -> GroundForces:
+                 ) -> tuple[float, float, float]:
         """Ground forces (F_L, F_T, M_z) for given wheel loads (eqs. 3.3-3.4, 3.12-3.16)."""
         p = self.parameters
         return ground_forces(self.positions, loads, v_x, v_y, omega_z, v_belt, p.mu_L, p.mu_T, p.v_s)
@@ -146,28 +151,36 @@ class Track:
 
     def consistent_loads(self, v_x: float, v_y: float, omega_z: float, total_load: float,
                          pitch_moment: float, v_belt: float, guess: float = 0.0
-                         ) -> tuple[list[float], GroundForces, float]:
-        """Wheel loads, forces and dG solved together so that dG = |F_L| sin(alpha).
+                         ) -> tuple[list[float], tuple[float, float, float], float]:
+        """Wheel loads, forces (F_L, F_T, M_z) and dG solved together so that dG = |F_L| sin(alpha).
 
         Secant iteration on the residual ``r(dG) = |F_L(dG)| sin(alpha) - dG``,
         started from ``dG = guess`` and its fixed-point successor; a guess
         within tolerance (e.g. from the belt's own solve) costs one evaluation.
         """
-        dG = guess if self.sin_alpha != 0.0 else 0.0
-        loads = self.loads(total_load, pitch_moment, dG)
-        forces = self.friction(loads, v_x, v_y, omega_z, v_belt)
-        if self.sin_alpha == 0.0 or not total_load > 0.0:
-            return loads, forces, dG
+        run, forces, dG = self._consistent_run(v_x, v_y, omega_z, total_load, pitch_moment, v_belt, guess)
+        return run_loads(self.positions, run), forces, dG
+
+    def _consistent_run(self, v_x: float, v_y: float, omega_z: float, total_load: float, pitch_moment: float,
+                        v_belt: float, guess: float) -> tuple[LoadRun, tuple[float, float, float], float]:
+        """:meth:`consistent_loads` with the loads as their run (:data:`track_fmu.load_distribution.LoadRun`)."""
+        positions, p, sin_alpha = self.positions, self.parameters, self.sin_alpha
+        mu_L, mu_T, v_s = p.mu_L, p.mu_T, p.v_s
+        dG = guess if sin_alpha != 0.0 else 0.0
+        run = load_run(positions, total_load, pitch_moment, dG)
+        forces = run_forces(positions, run, v_x, v_y, omega_z, v_belt, mu_L, mu_T, v_s)
+        if sin_alpha == 0.0 or not total_load > 0.0:
+            return run, forces, dG
         tolerance = _TENSION_TOLERANCE * total_load
-        residual = abs(forces[0]) * self.sin_alpha - dG
+        residual = abs(forces[0]) * sin_alpha - dG
         if abs(residual) <= tolerance:
-            return loads, forces, dG
+            return run, forces, dG
         prev_dG, prev_residual = dG, residual
         dG = max(dG + residual, 0.0)
         for _ in range(_TENSION_MAX_ITERATIONS):
-            loads = self.loads(total_load, pitch_moment, dG)
-            forces = self.friction(loads, v_x, v_y, omega_z, v_belt)
-            residual = abs(forces[0]) * self.sin_alpha - dG
+            run = load_run(positions, total_load, pitch_moment, dG)
+            forces = run_forces(positions, run, v_x, v_y, omega_z, v_belt, mu_L, mu_T, v_s)
+            residual = abs(forces[0]) * sin_alpha - dG
             if abs(residual) <= tolerance:
                 break
             slope = (residual - prev_residual) / (dG - prev_dG) if dG != prev_dG else -1.0
@@ -176,7 +189,7 @@ class Track:
             # sign (a kink of the active set) falls back to a fixed-point step.
             dG = dG - residual / slope if slope < 0.0 else dG + residual
             dG = max(dG, 0.0)
-        return loads, forces, dG
+        return run, forces, dG
 
     def respond(self, v_x: float, v_y: float, omega_z: float, total_load: float,
                 pitch_moment: float, v_belt: float, unloading_guess: float = 0.0) -> TrackResponse:
@@ -184,15 +197,12 @@ class Track:
 
         ``unloading_guess`` starts the tension iteration (:meth:`consistent_loads`).
         """
-        loads, forces, dG = self.consistent_loads(v_x, v_y, omega_z, total_load, pitch_moment, v_belt,
-                                                  unloading_guess)
-        return self._response(loads, forces, dG, v_x, v_y, omega_z, v_belt)
-
-    def _response(self, loads: list[float], forces: GroundForces, dG: float, v_x: float, v_y: float,
-                  omega_z: float, v_belt: float) -> TrackResponse:
+        run, forces, dG = self._consistent_run(v_x, v_y, omega_z, total_load, pitch_moment, v_belt,
+                                               unloading_guess)
+        loads = run_loads(self.positions, run)
         x_load = load_centre(self.positions, loads)
         e_x, e_y = spin_pole(v_x, v_y, omega_z, v_belt)
-        return tuple.__new__(TrackResponse, (  # as friction.ground_forces: the NamedTuple made in C
+        return _NEW_TUPLE(TrackResponse, (
             forces[0], forces[1], forces[2], tuple(loads), x_load,
             load_centre_parameter(x_load, self.parameters.L), e_x, e_y,
             _in_contact(loads), dG,

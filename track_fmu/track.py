@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Final, NamedTuple, Sequence
+from typing import Final, Sequence, final
 
 from .friction import ForceJacobian, damping_matrix, force_jacobian, ground_forces, run_forces, spin_pole
 from .load_distribution import (LoadRun, contact_positions, load_centre, load_centre_parameter, load_run, run_loads,
@@ -35,9 +35,6 @@ _TENSION_TOLERANCE: Final = 1e-12
 """Relative tolerance (of G) on the end-wheel unloading dG in the tension iteration."""
 _TENSION_MAX_ITERATIONS: Final = 50
 
-_NEW_TUPLE: Final = tuple.__new__
-"""What a NamedTuple's own ``__new__`` calls: the result made in C, not through that interpreted ``__new__``,
-and called as this object, not looked up on ``tuple`` at every call."""
 
 
 @dataclass(frozen=True)
@@ -94,8 +91,15 @@ class TrackParameters:
         return found
 
 
-class TrackResponse(NamedTuple):
-    """Everything the track module reports for one set of inputs."""
+@final
+class TrackResponse:
+    """Everything the track module reports for one set of inputs.
+
+    A class that mypyc compiles to a native one: made in C with its floats
+    unboxed (a NamedTuple is made through an interpreted ``__new__`` or
+    ``tuple.__new__``, with every float boxed); read from Python, a float
+    attribute is boxed when it is read.
+    """
 
     F_L: float
     """Longitudinal ground force on the track at C [N] (forward positive)."""
@@ -117,6 +121,19 @@ class TrackResponse(NamedTuple):
     """Road wheels carrying load."""
     end_unloading: float
     """dG = |F_L| sin(alpha) taken off wheel 1 and wheel n while they are in contact [N] (eq. 3.2)."""
+
+    def __init__(self, F_L: float, F_T: float, M_z: float, wheel_loads: tuple[float, ...], x_G: float,
+                 C_G: float, e_x: float, e_y: float, n_contact: int, end_unloading: float) -> None:
+        self.F_L = F_L
+        self.F_T = F_T
+        self.M_z = M_z
+        self.wheel_loads = wheel_loads
+        self.x_G = x_G
+        self.C_G = C_G
+        self.e_x = e_x
+        self.e_y = e_y
+        self.n_contact = n_contact
+        self.end_unloading = end_unloading
 
 
 class Track:
@@ -202,11 +219,8 @@ class Track:
         loads = run_loads(self.positions, run)
         x_load = load_centre(self.positions, loads)
         e_x, e_y = spin_pole(v_x, v_y, omega_z, v_belt)
-        return _NEW_TUPLE(TrackResponse, (
-            forces[0], forces[1], forces[2], tuple(loads), x_load,
-            load_centre_parameter(x_load, self.parameters.L), e_x, e_y,
-            _in_contact(loads), dG,
-        ))
+        return TrackResponse(forces[0], forces[1], forces[2], tuple(loads), x_load,
+                             load_centre_parameter(x_load, self.parameters.L), e_x, e_y, _in_contact(loads), dG)
 
 
 def _in_contact(loads: list[float]) -> int:

@@ -107,7 +107,8 @@ def run_forces(
     v_s_sq = v_s * v_s
     sums = (0.0, 0.0, 0.0)
     for q in range(run[0], run[1] + 1):
-        sums = _contact(sums, positions[q], run_load(positions, run, q), s_L, s_L_sq, v_y, omega_z, v_s, v_s_sq)
+        x = positions[q]
+        sums = _contact(sums, x, run_load(run, q, x), s_L, s_L_sq, v_y, omega_z, v_s, v_s_sq)
     return _resultant(sums, s_L, mu_L, mu_T)
 
 

@@ -139,10 +139,11 @@ def load_run(positions: tuple[float, ...], total_load: float, pitch_moment: floa
     # First exactly, then with a rounding slack on the loads in contact (clipped at 0), so that
     # where a wheel lifts a load of -1e-17 N cannot leave every run refused.
     slack = _LIFT_TOLERANCE * (total_load + 2.0 * end_unloading)
-    run = _contact_run(positions, total_load, pitch_moment, end_unloading, 0.0, slack)
+    pitch = positions[0] - positions[1]
+    run = _contact_run(positions, pitch, total_load, pitch_moment, end_unloading, 0.0, slack)
     if run[0] >= 0:
         return run
-    run = _contact_run(positions, total_load, pitch_moment, end_unloading, slack, slack)
+    run = _contact_run(positions, pitch, total_load, pitch_moment, end_unloading, slack, slack)
     if run[0] >= 0:
         return run
     # Not reached (the solution exists and is unique): the lever rule between the two wheels
@@ -154,68 +155,71 @@ def load_run(positions: tuple[float, ...], total_load: float, pitch_moment: floa
     return q, q + 1, 0.0, 0.0, 0.0, share, total_load - share
 
 
-def run_load(positions: tuple[float, ...], run: LoadRun, q: int) -> float:
-    """The load ``G_q`` of wheel ``q`` (0: the front wheel) in the run ``run``."""
+def run_load(run: LoadRun, q: int, x: float) -> float:
+    """The load ``G_q`` of wheel ``q`` (0: the front wheel), at ``x = x_q``, in the run ``run``."""
     first, last, mean, mean_load, slope, load_first, load_last = run
     if q == last:
         return load_last
     if q == first:
         return load_first
     if first < q < last:
-        return mean_load + slope * (positions[q] - mean)
+        return mean_load + slope * (x - mean)
     return 0.0
 
 
 def run_loads(positions: tuple[float, ...], run: LoadRun) -> list[float]:
     """Every wheel's load in the run ``run``, front to rear."""
-    return [run_load(positions, run, q) for q in range(len(positions))]
+    return [run_load(run, q, positions[q]) for q in range(len(positions))]
 
 
-def _contact_run(positions: tuple[float, ...], total_load: float, pitch_moment: float, end_unloading: float,
-                 tolerance: float, slack: float) -> LoadRun:
-    """The run of wheels in contact: every wheel, else the runs of lift-off (``first`` < 0: none passed)."""
+def _contact_run(positions: tuple[float, ...], pitch: float, total_load: float, pitch_moment: float,
+                 end_unloading: float, tolerance: float, slack: float) -> LoadRun:
+    """The run of wheels in contact: every wheel, else the runs of lift-off (``first`` < 0: none passed).
+
+    ``pitch = x_1 - x_2``, the wheels' spacing.
+    """
     n = len(positions)
-    run = _fill(positions, total_load, pitch_moment, end_unloading, 0, n - 1, tolerance, slack)
+    run = _fill(positions, pitch, total_load, pitch_moment, end_unloading, 0, n - 1, tolerance, slack)
     if run[0] >= 0:
         return run  # every wheel in contact: the common case
     # Lift-off: try the side the load leans to first (only a matter of speed).
     if pitch_moment >= 0.0:
-        run = _front_runs(positions, total_load, pitch_moment, end_unloading, tolerance, slack)
+        run = _front_runs(positions, pitch, total_load, pitch_moment, end_unloading, tolerance, slack)
         if run[0] >= 0:
             return run
-        return _rear_runs(positions, total_load, pitch_moment, end_unloading, tolerance, slack)
-    run = _rear_runs(positions, total_load, pitch_moment, end_unloading, tolerance, slack)
+        return _rear_runs(positions, pitch, total_load, pitch_moment, end_unloading, tolerance, slack)
+    run = _rear_runs(positions, pitch, total_load, pitch_moment, end_unloading, tolerance, slack)
     if run[0] >= 0:
         return run
-    return _front_runs(positions, total_load, pitch_moment, end_unloading, tolerance, slack)
+    return _front_runs(positions, pitch, total_load, pitch_moment, end_unloading, tolerance, slack)
 
 
-def _front_runs(positions: tuple[float, ...], total_load: float, pitch_moment: float,
+def _front_runs(positions: tuple[float, ...], pitch: float, total_load: float, pitch_moment: float,
                 end_unloading: float, tolerance: float, slack: float) -> LoadRun:
     """Runs that keep the front, 1..k and 2..k, for p rising forward: the longest first."""
     for last in range(len(positions) - 2, 0, -1):
         for first in range(2):
             if first < last:
-                run = _fill(positions, total_load, pitch_moment, end_unloading, first, last, tolerance, slack)
+                run = _fill(positions, pitch, total_load, pitch_moment, end_unloading, first, last, tolerance, slack)
                 if run[0] >= 0:
                     return run
     return _REFUSED
 
 
-def _rear_runs(positions: tuple[float, ...], total_load: float, pitch_moment: float,
+def _rear_runs(positions: tuple[float, ...], pitch: float, total_load: float, pitch_moment: float,
                end_unloading: float, tolerance: float, slack: float) -> LoadRun:
     """Runs that keep the rear, k..n and k..n-1, for p falling forward: the longest first."""
     n = len(positions)
     for first in range(1, n - 1):
         for last in range(n - 1, n - 3, -1):
             if first < last:
-                run = _fill(positions, total_load, pitch_moment, end_unloading, first, last, tolerance, slack)
+                run = _fill(positions, pitch, total_load, pitch_moment, end_unloading, first, last, tolerance, slack)
                 if run[0] >= 0:
                     return run
     return _REFUSED
 
 
-def _fill(positions: tuple[float, ...], total_load: float, pitch_moment: float, end_unloading: float,
+def _fill(positions: tuple[float, ...], pitch: float, total_load: float, pitch_moment: float, end_unloading: float,
           first: int, last: int, tolerance: float, slack: float) -> LoadRun:
     """Try the wheels ``first..last`` in contact: their run if that is the solution (else ``first`` < 0).
 
@@ -234,7 +238,7 @@ def _fill(positions: tuple[float, ...], total_load: float, pitch_moment: float, 
     rear = end_unloading if last == n - 1 else 0.0
     x_first = positions[first]
     x_last = positions[last]
-    mean, mean_load, slope = _profile(positions, first, last, total_load + front + rear,
+    mean, mean_load, slope = _profile(pitch, first, last, x_first, x_last, total_load + front + rear,
                                       pitch_moment + front * x_first + rear * x_last)
     load_first = mean_load + slope * (x_first - mean) - front
     load_last = mean_load + slope * (x_last - mean) - rear
@@ -257,17 +261,17 @@ def _fill(positions: tuple[float, ...], total_load: float, pitch_moment: float, 
     return first, last, mean, mean_load, slope, max(load_first, 0.0), max(load_last, 0.0)
 
 
-def _profile(positions: tuple[float, ...], first: int, last: int, carried: float,
+def _profile(pitch: float, first: int, last: int, x_first: float, x_last: float, carried: float,
              moment: float) -> tuple[float, float, float]:
     """The linear profile over the wheels ``first..last`` that carries ``carried`` with ``moment`` about C.
 
     Returns ``(mean, mean_load, slope)`` of ``p(x) = mean_load + slope (x - mean)``:
     the least-squares line of the module docstring, ``mean`` the run's mean
-    position.  Linear in ``(carried, moment)``.
+    position; ``pitch = x_1 - x_2`` is the wheels' spacing, ``x_first`` and
+    ``x_last`` are the run's end positions.  Linear in ``(carried, moment)``.
     """
-    pitch = positions[0] - positions[1]
     count = last - first + 1
-    mean = 0.5 * (positions[first] + positions[last])
+    mean = 0.5 * (x_first + x_last)
     spread = pitch * pitch * count * (count * count - 1) / 12.0  # sum (x_q - mean)^2 over the run
     return mean, carried / count, (moment - carried * mean) / spread
 
@@ -299,7 +303,8 @@ def load_derivatives(positions: tuple[float, ...], loads: list[float]
     for derivative, carried, moment in ((d_total, 1.0, 0.0), (d_moment, 0.0, 1.0),
                                         (d_unloading, front + rear,
                                          front * positions[first] + rear * positions[last])):
-        mean, mean_load, slope = _profile(positions, first, last, carried, moment)
+        mean, mean_load, slope = _profile(positions[0] - positions[1], first, last, positions[first],
+                                          positions[last], carried, moment)
         for q in range(first, last + 1):
             derivative[q] = mean_load + slope * (positions[q] - mean)
     d_unloading[first] -= front

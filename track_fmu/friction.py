@@ -29,7 +29,7 @@ from __future__ import annotations
 import math
 from typing import Final, NamedTuple, Sequence
 
-from .load_distribution import LoadRun, run_load
+from .load_distribution import LoadRun
 
 SPIN_POLE_LIMIT: Final = 1.0e6
 """|e_x|, |e_y| are clamped to this many metres when omega_z is (nearly) zero."""
@@ -102,13 +102,17 @@ def run_forces(
     The same sums over the same contact points in the same order (the wheels
     outside the run carry nothing and add nothing), with no list of loads.
     """
+    first, last, mean, mean_load, slope, load_first, load_last = run
     s_L = v_x - v_belt
     s_L_sq = s_L * s_L
     v_s_sq = v_s * v_s
     sums = (0.0, 0.0, 0.0)
-    for q in range(run[0], run[1] + 1):
-        x = positions[q]
-        sums = _contact(sums, x, run_load(run, q, x), s_L, s_L_sq, v_y, omega_z, v_s, v_s_sq)
+    if first < last:
+        sums = _contact(sums, positions[first], load_first, s_L, s_L_sq, v_y, omega_z, v_s, v_s_sq)
+        for q in range(first + 1, last):
+            x = positions[q]
+            sums = _contact(sums, x, mean_load + slope * (x - mean), s_L, s_L_sq, v_y, omega_z, v_s, v_s_sq)
+    sums = _contact(sums, positions[last], load_last, s_L, s_L_sq, v_y, omega_z, v_s, v_s_sq)
     return _resultant(sums, s_L, mu_L, mu_T)
 
 

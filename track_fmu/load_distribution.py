@@ -98,7 +98,7 @@ wheel ``first`` carries ``load_first``, wheel ``last`` ``load_last`` (that
 one where ``first == last``), and the wheels between them the linear profile
 ``mean_load + slope (x_q - mean)``.  A tuple of native values: compiled, it
 is passed by value, with no object and no list of boxed floats made for it
-(:func:`run_load`, :func:`run_loads`).
+(:func:`run_loads`, :func:`track_fmu.friction.run_forces`).
 """
 
 
@@ -155,21 +155,15 @@ def load_run(positions: tuple[float, ...], total_load: float, pitch_moment: floa
     return q, q + 1, 0.0, 0.0, 0.0, share, total_load - share
 
 
-def run_load(run: LoadRun, q: int, x: float) -> float:
-    """The load ``G_q`` of wheel ``q`` (0: the front wheel), at ``x = x_q``, in the run ``run``."""
-    first, last, mean, mean_load, slope, load_first, load_last = run
-    if q == last:
-        return load_last
-    if q == first:
-        return load_first
-    if first < q < last:
-        return mean_load + slope * (x - mean)
-    return 0.0
-
-
 def run_loads(positions: tuple[float, ...], run: LoadRun) -> list[float]:
     """Every wheel's load in the run ``run``, front to rear."""
-    return [run_load(run, q, positions[q]) for q in range(len(positions))]
+    first, last, mean, mean_load, slope, load_first, load_last = run
+    loads = [0.0] * len(positions)
+    for q in range(first + 1, last):
+        loads[q] = mean_load + slope * (positions[q] - mean)
+    loads[first] = load_first
+    loads[last] = load_last
+    return loads
 
 
 def _contact_run(positions: tuple[float, ...], pitch: float, total_load: float, pitch_moment: float,

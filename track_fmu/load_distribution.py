@@ -132,18 +132,20 @@ def load_run(positions: tuple[float, ...], total_load: float, pitch_moment: floa
     n = len(positions)
     if not total_load > 0.0:
         return 0, 0, 0.0, 0.0, 0.0, 0.0, 0.0
-    if pitch_moment >= total_load * positions[0]:
+    x_front = positions[0]
+    if pitch_moment >= total_load * x_front:
         return 0, 0, 0.0, 0.0, 0.0, total_load, total_load
-    if pitch_moment <= total_load * positions[n - 1]:
+    x_rear = positions[n - 1]
+    if pitch_moment <= total_load * x_rear:
         return n - 1, n - 1, 0.0, 0.0, 0.0, total_load, total_load
     # First exactly, then with a rounding slack on the loads in contact (clipped at 0), so that
     # where a wheel lifts a load of -1e-17 N cannot leave every run refused.
     slack = _LIFT_TOLERANCE * (total_load + 2.0 * end_unloading)
-    pitch = positions[0] - positions[1]
-    run = _contact_run(positions, pitch, total_load, pitch_moment, end_unloading, 0.0, slack)
+    pitch = x_front - positions[1]
+    run = _contact_run(positions, pitch, x_front, x_rear, total_load, pitch_moment, end_unloading, 0.0, slack)
     if run[0] >= 0:
         return run
-    run = _contact_run(positions, pitch, total_load, pitch_moment, end_unloading, slack, slack)
+    run = _contact_run(positions, pitch, x_front, x_rear, total_load, pitch_moment, end_unloading, slack, slack)
     if run[0] >= 0:
         return run
     # Not reached (the solution exists and is unique): the lever rule between the two wheels
@@ -166,14 +168,15 @@ def run_loads(positions: tuple[float, ...], run: LoadRun) -> list[float]:
     return loads
 
 
-def _contact_run(positions: tuple[float, ...], pitch: float, total_load: float, pitch_moment: float,
-                 end_unloading: float, tolerance: float, slack: float) -> LoadRun:
+def _contact_run(positions: tuple[float, ...], pitch: float, x_front: float, x_rear: float, total_load: float,
+                 pitch_moment: float, end_unloading: float, tolerance: float, slack: float) -> LoadRun:
     """The run of wheels in contact: every wheel, else the runs of lift-off (``first`` < 0: none passed).
 
-    ``pitch = x_1 - x_2``, the wheels' spacing.
+    ``pitch = x_1 - x_2`` is the wheels' spacing, ``x_front = x_1`` and ``x_rear = x_n``.
     """
     n = len(positions)
-    run = _fill(positions, pitch, total_load, pitch_moment, end_unloading, 0, n - 1, tolerance, slack)
+    run = _fill(positions, pitch, total_load, pitch_moment, end_unloading, 0, n - 1, x_front, x_rear, tolerance,
+                slack)
     if run[0] >= 0:
         return run  # every wheel in contact: the common case
     # Lift-off: try the side the load leans to first (only a matter of speed).
@@ -194,7 +197,8 @@ def _front_runs(positions: tuple[float, ...], pitch: float, total_load: float, p
     for last in range(len(positions) - 2, 0, -1):
         for first in range(2):
             if first < last:
-                run = _fill(positions, pitch, total_load, pitch_moment, end_unloading, first, last, tolerance, slack)
+                run = _fill(positions, pitch, total_load, pitch_moment, end_unloading, first, last, positions[first],
+                            positions[last], tolerance, slack)
                 if run[0] >= 0:
                     return run
     return _REFUSED
@@ -207,17 +211,18 @@ def _rear_runs(positions: tuple[float, ...], pitch: float, total_load: float, pi
     for first in range(1, n - 1):
         for last in range(n - 1, n - 3, -1):
             if first < last:
-                run = _fill(positions, pitch, total_load, pitch_moment, end_unloading, first, last, tolerance, slack)
+                run = _fill(positions, pitch, total_load, pitch_moment, end_unloading, first, last, positions[first],
+                            positions[last], tolerance, slack)
                 if run[0] >= 0:
                     return run
     return _REFUSED
 
 
 def _fill(positions: tuple[float, ...], pitch: float, total_load: float, pitch_moment: float, end_unloading: float,
-          first: int, last: int, tolerance: float, slack: float) -> LoadRun:
-    """Try the wheels ``first..last`` in contact: their run if that is the solution (else ``first`` < 0).
+          first: int, last: int, x_first: float, x_last: float, tolerance: float, slack: float) -> LoadRun:
+    """Try the wheels ``first..last`` (at ``x_first``, ``x_last``) in contact: their run if it is the solution.
 
-    The profile ``p`` over the run carries ``G`` plus the unloading of wheel 1
+    Else a run with ``first`` < 0.  The profile ``p`` over the run carries ``G`` plus the unloading of wheel 1
     or n where the run holds it, with the moment that leaves ``G x_G`` once
     the unloading is taken off (eq. 3.2).  It is the solution if the run's
     loads are non-negative (their smallest are at the run's ends: ``p`` is
@@ -230,8 +235,6 @@ def _fill(positions: tuple[float, ...], pitch: float, total_load: float, pitch_m
     n = len(positions)
     front = end_unloading if first == 0 else 0.0
     rear = end_unloading if last == n - 1 else 0.0
-    x_first = positions[first]
-    x_last = positions[last]
     mean, mean_load, slope = _profile(pitch, first, last, x_first, x_last, total_load + front + rear,
                                       pitch_moment + front * x_first + rear * x_last)
     load_first = mean_load + slope * (x_first - mean) - front

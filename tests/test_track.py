@@ -57,6 +57,16 @@ def test_full_sliding_unloads_the_end_wheels_by_mu_L_G_sin_alpha(alpha, n):
     assert r.x_G == pytest.approx(0.0, abs=1e-9)
 
 
+def test_responses_compare_hash_and_show_by_their_values(track):
+    same = [track.respond(4.0, 0.1, 0.3, G, 0.1 * G, 3.9) for _ in range(2)]
+    other = track.respond(4.0, 0.1, 0.3, G, 0.1 * G, 3.8)
+    assert same[0] == same[1] and hash(same[0]) == hash(same[1])
+    assert same[0] != other and not same[0] == other and same[0] != tuple(same[0].wheel_loads)
+    shown = repr(same[0])
+    assert shown.startswith(f"TrackResponse(F_L={same[0].F_L!r}, F_T={same[0].F_T!r}, ")
+    assert shown.endswith(f"n_contact=5, end_unloading={same[0].end_unloading!r})")
+
+
 def test_off_the_ground_gives_zero_forces(track):
     r = track.respond(4.0, 1.0, 0.5, -10.0, 300.0, 0.0)
     assert (r.F_L, r.F_T, r.M_z, r.n_contact) == (0.0, 0.0, 0.0, 0)

@@ -98,7 +98,8 @@ class TrackResponse:
     A class that mypyc compiles to a native one: made in C with its floats
     unboxed (a NamedTuple is made through an interpreted ``__new__`` or
     ``tuple.__new__``, with every float boxed); read from Python, a float
-    attribute is boxed when it is read.
+    attribute is boxed when it is read.  Compared, hashed and shown by its
+    values, as a NamedTuple of them was.
     """
 
     F_L: float
@@ -134,6 +135,21 @@ class TrackResponse:
         self.e_y = e_y
         self.n_contact = n_contact
         self.end_unloading = end_unloading
+
+    def _values(self) -> tuple[float, float, float, tuple[float, ...], float, float, float, float, int, float]:
+        return (self.F_L, self.F_T, self.M_z, self.wheel_loads, self.x_G, self.C_G, self.e_x, self.e_y,
+                self.n_contact, self.end_unloading)
+
+    def __eq__(self, other: object) -> bool:
+        """Equal responses have equal values (a stationary turn compares its tracks' responses)."""
+        return isinstance(other, TrackResponse) and self._values() == other._values()
+
+    def __hash__(self) -> int:
+        return hash(self._values())
+
+    def __repr__(self) -> str:
+        return ("TrackResponse(F_L={!r}, F_T={!r}, M_z={!r}, wheel_loads={!r}, x_G={!r}, C_G={!r}, e_x={!r}, "
+                "e_y={!r}, n_contact={!r}, end_unloading={!r})").format(*self._values())
 
 
 class Track:

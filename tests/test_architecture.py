@@ -4,7 +4,9 @@ Every import statement of every module is read with ``ast`` (module level
 and inside functions alike), resolved to the project package it names, and
 checked against the layer order.  Third-party and standard-library imports
 are free, except where a layer must stay light: the physics modules import
-the standard library only, and the runtime kit nothing of the build tools.
+the standard library only when they run (an import under ``if TYPE_CHECKING:``
+names a type for mypy and mypyc and never runs), and the runtime kit nothing
+of the build tools.
 """
 
 from __future__ import annotations
@@ -34,15 +36,21 @@ PHYSICS = ("track_fmu/track.py", "track_fmu/friction.py", "track_fmu/load_distri
 """The physics modules: the standard library only (they run compiled inside the FMUs and in the solver)."""
 
 
-def imported_modules(source: str, module: tuple[str, ...]) -> set[str]:
+def imported_modules(source: str, module: tuple[str, ...], run_time: bool = False) -> set[str]:
     """Absolute names of every module the source of ``module`` (its dotted parts) imports.
 
     A package's ``__init__`` counts as a module of the package (its last part
-    ``__init__``), so ``from .x import`` resolves the same way in both.
+    ``__init__``), so ``from .x import`` resolves the same way in both.  With
+    ``run_time`` the imports under ``if TYPE_CHECKING:`` are left out.
     """
-    tree = ast.parse(source)
     names = set()
-    for node in ast.walk(tree):
+    pending: list[ast.AST] = [ast.parse(source)]
+    while pending:
+        node = pending.pop()
+        if run_time and isinstance(node, ast.If) and _is_type_checking(node.test):
+            pending.extend(node.orelse)
+            continue
+        pending.extend(ast.iter_child_nodes(node))
         if isinstance(node, ast.Import):
             names |= {alias.name for alias in node.names}
         elif isinstance(node, ast.ImportFrom):
@@ -54,12 +62,17 @@ def imported_modules(source: str, module: tuple[str, ...]) -> set[str]:
     return names
 
 
+def _is_type_checking(test: ast.expr) -> bool:
+    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING"
+            or isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING")
+
+
 def _modules(package: str) -> list[Path]:
     return sorted(p for p in (ROOT / package).rglob("*.py") if "__pycache__" not in p.parts)
 
 
-def _imports(path: Path) -> set[str]:
-    return imported_modules(path.read_text(), path.relative_to(ROOT).with_suffix("").parts)
+def _imports(path: Path, run_time: bool = False) -> set[str]:
+    return imported_modules(path.read_text(), path.relative_to(ROOT).with_suffix("").parts, run_time)
 
 
 def test_every_package_has_a_layer():
@@ -81,7 +94,7 @@ def test_a_package_imports_only_the_layers_below_it(package):
 @pytest.mark.parametrize("module", PHYSICS)
 def test_the_physics_imports_the_standard_library_only(module):
     package = module.partition("/")[0]
-    outside = {name for name in _imports(ROOT / module)
+    outside = {name for name in _imports(ROOT / module, run_time=True)
                if name.partition(".")[0] != package and name.partition(".")[0] not in sys.stdlib_module_names}
     assert not outside, f"{module} imports {sorted(outside)}"
 
@@ -92,3 +105,11 @@ def test_the_layer_check_sees_relative_and_late_imports():
               "def f():\n    from ..track_cosim import vehicle\n    import vehicle_fmus.chassis\n")
     assert imported_modules(source, ("cosim", "master")) == {"cosim.system", "track_cosim", "vehicle_fmus.chassis"}
     assert imported_modules("from . import ssp\n", ("cosim", "__init__")) == {"cosim"}
+
+
+def test_imports_under_type_checking_do_not_run():
+    """Left out of what a module imports when it runs, and only there (else the physics check could not fail)."""
+    source = ("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from mypy_extensions import i64\n"
+              "else:\n    import json\nif typing.TYPE_CHECKING:\n    import numpy\n")
+    assert imported_modules(source, ("m",), run_time=True) == {"typing", "json"}
+    assert imported_modules(source, ("m",)) == {"typing", "json", "mypy_extensions", "numpy"}

@@ -73,7 +73,10 @@ than numpy, whose per-call overhead dominates at these sizes.
 
 from __future__ import annotations
 
-from typing import Final
+from typing import TYPE_CHECKING, Final, TypeAlias
+
+if TYPE_CHECKING:  # for the compiler only: i64 is a native 64-bit int compiled, an int interpreted
+    from mypy_extensions import i64
 
 _LIFT_TOLERANCE: Final = 1e-13
 """Relative slack (of the profile's total) on ``p(x_q) <= d_q`` at a lifted wheel, for rounding."""
@@ -90,7 +93,7 @@ def contact_positions(length: float, n_wheels: int) -> tuple[float, ...]:
     return tuple(0.5 * length - q * pitch for q in range(n_wheels))
 
 
-LoadRun = tuple[int, int, float, float, float, float, float]
+LoadRun: TypeAlias = "tuple[i64, i64, float, float, float, float, float]"
 """Wheel loads as the run of wheels in contact: ``(first, last, mean, mean_load, slope, load_first, load_last)``.
 
 The wheels ``first..last`` carry load (module docstring), the others none;
@@ -98,12 +101,15 @@ wheel ``first`` carries ``load_first``, wheel ``last`` ``load_last`` (that
 one where ``first == last``), and the wheels between them the linear profile
 ``mean_load + slope (x_q - mean)``.  A tuple of native values: compiled, it
 is passed by value, with no object and no list of boxed floats made for it
-(:func:`run_loads`, :func:`track_fmu.friction.run_forces`).
+(:func:`run_loads`, :func:`track_fmu.friction.run_forces`), its wheel
+indices ``i64`` (no tagged-int checks); a string, since ``i64`` is a name
+for the compiler only.
 """
 
 
-_REFUSED: Final[LoadRun] = (-1, 0, 0.0, 0.0, 0.0, 0.0, 0.0)
-"""No run: ``first`` < 0 says that the run tried is not the solution (:func:`_fill`)."""
+def _refused() -> LoadRun:
+    """No run: ``first`` < 0 says that the run tried is not the solution (:func:`_fill`)."""
+    return -1, 0, 0.0, 0.0, 0.0, 0.0, 0.0
 
 
 def wheel_loads(
@@ -129,7 +135,7 @@ def wheel_loads(
 def load_run(positions: tuple[float, ...], total_load: float, pitch_moment: float,
              end_unloading: float) -> LoadRun:
     """The loads of :func:`wheel_loads` as the run of wheels in contact (:data:`LoadRun`)."""
-    n = len(positions)
+    n: i64 = len(positions)
     if not total_load > 0.0:
         return 0, 0, 0.0, 0.0, 0.0, 0.0, 0.0
     x_front = positions[0]
@@ -174,7 +180,7 @@ def _contact_run(positions: tuple[float, ...], pitch: float, x_front: float, x_r
 
     ``pitch = x_1 - x_2`` is the wheels' spacing, ``x_front = x_1`` and ``x_rear = x_n``.
     """
-    n = len(positions)
+    n: i64 = len(positions)
     run = _fill(positions, pitch, total_load, pitch_moment, end_unloading, 0, n - 1, x_front, x_rear, tolerance,
                 slack)
     if run[0] >= 0:
@@ -201,7 +207,7 @@ def _front_runs(positions: tuple[float, ...], pitch: float, total_load: float, p
                             positions[last], tolerance, slack)
                 if run[0] >= 0:
                     return run
-    return _REFUSED
+    return _refused()
 
 
 def _rear_runs(positions: tuple[float, ...], pitch: float, total_load: float, pitch_moment: float,
@@ -215,11 +221,11 @@ def _rear_runs(positions: tuple[float, ...], pitch: float, total_load: float, pi
                             positions[last], tolerance, slack)
                 if run[0] >= 0:
                     return run
-    return _REFUSED
+    return _refused()
 
 
 def _fill(positions: tuple[float, ...], pitch: float, total_load: float, pitch_moment: float, end_unloading: float,
-          first: int, last: int, x_first: float, x_last: float, tolerance: float, slack: float) -> LoadRun:
+          first: i64, last: i64, x_first: float, x_last: float, tolerance: float, slack: float) -> LoadRun:
     """Try the wheels ``first..last`` (at ``x_first``, ``x_last``) in contact: their run if it is the solution.
 
     Else a run with ``first`` < 0.  The profile ``p`` over the run carries ``G`` plus the unloading of wheel 1
@@ -232,7 +238,7 @@ def _fill(positions: tuple[float, ...], pitch: float, total_load: float, pitch_m
     wheel 1 (n) itself bound it.  ``tolerance`` lets end loads down to
     ``-tolerance`` pass, clipped to 0.
     """
-    n = len(positions)
+    n: i64 = len(positions)
     front = end_unloading if first == 0 else 0.0
     rear = end_unloading if last == n - 1 else 0.0
     mean, mean_load, slope = _profile(pitch, first, last, x_first, x_last, total_load + front + rear,
@@ -240,25 +246,25 @@ def _fill(positions: tuple[float, ...], pitch: float, total_load: float, pitch_m
     load_first = mean_load + slope * (x_first - mean) - front
     load_last = mean_load + slope * (x_last - mean) - rear
     if load_first < -tolerance or load_last < -tolerance:
-        return _REFUSED
+        return _refused()
     if first > 0:
         if mean_load + slope * (positions[0] - mean) - end_unloading > slack:
-            return _REFUSED
+            return _refused()
         if first > 1 and mean_load + slope * (positions[first - 1] - mean) > slack:
-            return _REFUSED
+            return _refused()
         if first > 1 and mean_load + slope * (positions[1] - mean) > slack:
-            return _REFUSED
+            return _refused()
     if last < n - 1:
         if mean_load + slope * (positions[n - 1] - mean) - end_unloading > slack:
-            return _REFUSED
+            return _refused()
         if last < n - 2 and mean_load + slope * (positions[last + 1] - mean) > slack:
-            return _REFUSED
+            return _refused()
         if last < n - 2 and mean_load + slope * (positions[n - 2] - mean) > slack:
-            return _REFUSED
+            return _refused()
     return first, last, mean, mean_load, slope, max(load_first, 0.0), max(load_last, 0.0)
 
 
-def _profile(pitch: float, first: int, last: int, x_first: float, x_last: float, carried: float,
+def _profile(pitch: float, first: i64, last: i64, x_first: float, x_last: float, carried: float,
              moment: float) -> tuple[float, float, float]:
     """The linear profile over the wheels ``first..last`` that carries ``carried`` with ``moment`` about C.
 
@@ -269,8 +275,9 @@ def _profile(pitch: float, first: int, last: int, x_first: float, x_last: float,
     """
     count = last - first + 1
     mean = 0.5 * (x_first + x_last)
-    spread = pitch * pitch * count * (count * count - 1) / 12.0  # sum (x_q - mean)^2 over the run
-    return mean, carried / count, (moment - carried * mean) / spread
+    # sum (x_q - mean)^2 over the run; float(count) is what float * int does with an int
+    spread = pitch * pitch * float(count) * float(count * count - 1) / 12.0
+    return mean, carried / float(count), (moment - carried * mean) / spread
 
 
 def load_derivatives(positions: tuple[float, ...], loads: list[float]

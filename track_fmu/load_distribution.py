@@ -73,7 +73,10 @@ than numpy, whose per-call overhead dominates at these sizes.
 
 from __future__ import annotations
 
-from typing import Final
+from typing import TYPE_CHECKING, Final, TypeAlias
+
+if TYPE_CHECKING:  # for the compiler only: i64 is a native 64-bit int compiled, an int interpreted
+    from mypy_extensions import i64
 
 _LIFT_TOLERANCE: Final = 1e-13
 """Relative slack (of the profile's total) on ``p(x_q) <= d_q`` at a lifted wheel, for rounding."""
@@ -88,6 +91,25 @@ def contact_positions(length: float, n_wheels: int) -> tuple[float, ...]:
         raise ValueError(f"n must be at least 2 road wheels, got n = {n_wheels}")
     pitch = length / (n_wheels - 1)
     return tuple(0.5 * length - q * pitch for q in range(n_wheels))
+
+
+LoadRun: TypeAlias = "tuple[i64, i64, float, float, float, float, float]"
+"""Wheel loads as the run of wheels in contact: ``(first, last, mean, mean_load, slope, load_first, load_last)``.
+
+The wheels ``first..last`` carry load (module docstring), the others none;
+wheel ``first`` carries ``load_first``, wheel ``last`` ``load_last`` (that
+one where ``first == last``), and the wheels between them the linear profile
+``mean_load + slope (x_q - mean)``.  A tuple of native values: compiled, it
+is passed by value, with no object and no list of boxed floats made for it
+(:func:`run_loads`, :func:`track_fmu.friction.run_forces`), its wheel
+indices ``i64`` (no tagged-int checks); a string, since ``i64`` is a name
+for the compiler only.
+"""
+
+
+def _refused() -> LoadRun:
+    """No run: ``first`` < 0 says that the run tried is not the solution (:func:`_fill`)."""
+    return -1, 0, 0.0, 0.0, 0.0, 0.0, 0.0
 
 
 def wheel_loads(
@@ -107,68 +129,106 @@ def wheel_loads(
     and n.  Beyond the front (rear) wheel the whole load is on it.  ``G <= 0``
     means the track is off the ground: every load is zero.
     """
-    n = len(positions)
-    loads = [0.0] * n
+    return run_loads(positions, load_run(positions, total_load, pitch_moment, end_unloading))
+
+
+def load_run(positions: tuple[float, ...], total_load: float, pitch_moment: float,
+             end_unloading: float) -> LoadRun:
+    """The loads of :func:`wheel_loads` as the run of wheels in contact (:data:`LoadRun`)."""
+    n: i64 = len(positions)
     if not total_load > 0.0:
-        return loads
-    if pitch_moment >= total_load * positions[0]:
-        loads[0] = total_load
-        return loads
-    if pitch_moment <= total_load * positions[n - 1]:
-        loads[n - 1] = total_load
-        return loads
+        return 0, 0, 0.0, 0.0, 0.0, 0.0, 0.0
+    x_front = positions[0]
+    if pitch_moment >= total_load * x_front:
+        return 0, 0, 0.0, 0.0, 0.0, total_load, total_load
+    x_rear = positions[n - 1]
+    if pitch_moment <= total_load * x_rear:
+        return n - 1, n - 1, 0.0, 0.0, 0.0, total_load, total_load
     # First exactly, then with a rounding slack on the loads in contact (clipped at 0), so that
     # where a wheel lifts a load of -1e-17 N cannot leave every run refused.
     slack = _LIFT_TOLERANCE * (total_load + 2.0 * end_unloading)
-    for tolerance in (0.0, slack):
-        if _fill(loads, positions, total_load, pitch_moment, end_unloading, 0, n - 1, tolerance, slack):
-            return loads  # every wheel in contact: the common case
-        # Lift-off: try the side the load leans to first (only a matter of speed).
-        for side in range(2):
-            if (side == 0) == (pitch_moment >= 0.0):
-                if _front_runs(loads, positions, total_load, pitch_moment, end_unloading, tolerance, slack):
-                    return loads
-            elif _rear_runs(loads, positions, total_load, pitch_moment, end_unloading, tolerance, slack):
-                return loads
+    pitch = x_front - positions[1]
+    run = _contact_run(positions, pitch, x_front, x_rear, total_load, pitch_moment, end_unloading, 0.0, slack)
+    if run[0] >= 0:
+        return run
+    run = _contact_run(positions, pitch, x_front, x_rear, total_load, pitch_moment, end_unloading, slack, slack)
+    if run[0] >= 0:
+        return run
     # Not reached (the solution exists and is unique): the lever rule between the two wheels
     # that bracket x_G still gives non-negative loads with the resultant and the moment.
     q = 0
     while q < n - 2 and pitch_moment < total_load * positions[q + 1]:
         q += 1
     share = (pitch_moment - total_load * positions[q + 1]) / (positions[q] - positions[q + 1])
-    loads[q] = share
-    loads[q + 1] = total_load - share
+    return q, q + 1, 0.0, 0.0, 0.0, share, total_load - share
+
+
+def run_loads(positions: tuple[float, ...], run: LoadRun) -> list[float]:
+    """Every wheel's load in the run ``run``, front to rear."""
+    first, last, mean, mean_load, slope, load_first, load_last = run
+    loads = [0.0] * len(positions)
+    for q in range(first + 1, last):
+        loads[q] = mean_load + slope * (positions[q] - mean)
+    loads[first] = load_first
+    loads[last] = load_last
     return loads
 
 
-def _front_runs(loads: list[float], positions: tuple[float, ...], total_load: float, pitch_moment: float,
-                end_unloading: float, tolerance: float, slack: float) -> bool:
+def _contact_run(positions: tuple[float, ...], pitch: float, x_front: float, x_rear: float, total_load: float,
+                 pitch_moment: float, end_unloading: float, tolerance: float, slack: float) -> LoadRun:
+    """The run of wheels in contact: every wheel, else the runs of lift-off (``first`` < 0: none passed).
+
+    ``pitch = x_1 - x_2`` is the wheels' spacing, ``x_front = x_1`` and ``x_rear = x_n``.
+    """
+    n: i64 = len(positions)
+    run = _fill(positions, pitch, total_load, pitch_moment, end_unloading, 0, n - 1, x_front, x_rear, tolerance,
+                slack)
+    if run[0] >= 0:
+        return run  # every wheel in contact: the common case
+    # Lift-off: try the side the load leans to first (only a matter of speed).
+    if pitch_moment >= 0.0:
+        run = _front_runs(positions, pitch, total_load, pitch_moment, end_unloading, tolerance, slack)
+        if run[0] >= 0:
+            return run
+        return _rear_runs(positions, pitch, total_load, pitch_moment, end_unloading, tolerance, slack)
+    run = _rear_runs(positions, pitch, total_load, pitch_moment, end_unloading, tolerance, slack)
+    if run[0] >= 0:
+        return run
+    return _front_runs(positions, pitch, total_load, pitch_moment, end_unloading, tolerance, slack)
+
+
+def _front_runs(positions: tuple[float, ...], pitch: float, total_load: float, pitch_moment: float,
+                end_unloading: float, tolerance: float, slack: float) -> LoadRun:
     """Runs that keep the front, 1..k and 2..k, for p rising forward: the longest first."""
     for last in range(len(positions) - 2, 0, -1):
         for first in range(2):
-            if first < last and _fill(loads, positions, total_load, pitch_moment, end_unloading,
-                                      first, last, tolerance, slack):
-                return True
-    return False
+            if first < last:
+                run = _fill(positions, pitch, total_load, pitch_moment, end_unloading, first, last, positions[first],
+                            positions[last], tolerance, slack)
+                if run[0] >= 0:
+                    return run
+    return _refused()
 
 
-def _rear_runs(loads: list[float], positions: tuple[float, ...], total_load: float, pitch_moment: float,
-               end_unloading: float, tolerance: float, slack: float) -> bool:
+def _rear_runs(positions: tuple[float, ...], pitch: float, total_load: float, pitch_moment: float,
+               end_unloading: float, tolerance: float, slack: float) -> LoadRun:
     """Runs that keep the rear, k..n and k..n-1, for p falling forward: the longest first."""
     n = len(positions)
     for first in range(1, n - 1):
         for last in range(n - 1, n - 3, -1):
-            if first < last and _fill(loads, positions, total_load, pitch_moment, end_unloading,
-                                      first, last, tolerance, slack):
-                return True
-    return False
+            if first < last:
+                run = _fill(positions, pitch, total_load, pitch_moment, end_unloading, first, last, positions[first],
+                            positions[last], tolerance, slack)
+                if run[0] >= 0:
+                    return run
+    return _refused()
 
 
-def _fill(loads: list[float], positions: tuple[float, ...], total_load: float, pitch_moment: float,
-          end_unloading: float, first: int, last: int, tolerance: float, slack: float) -> bool:
-    """Try the wheels ``first..last`` in contact: write their loads and say True if that is the solution.
+def _fill(positions: tuple[float, ...], pitch: float, total_load: float, pitch_moment: float, end_unloading: float,
+          first: i64, last: i64, x_first: float, x_last: float, tolerance: float, slack: float) -> LoadRun:
+    """Try the wheels ``first..last`` (at ``x_first``, ``x_last``) in contact: their run if it is the solution.
 
-    The profile ``p`` over the run carries ``G`` plus the unloading of wheel 1
+    Else a run with ``first`` < 0.  The profile ``p`` over the run carries ``G`` plus the unloading of wheel 1
     or n where the run holds it, with the moment that leaves ``G x_G`` once
     the unloading is taken off (eq. 3.2).  It is the solution if the run's
     loads are non-negative (their smallest are at the run's ends: ``p`` is
@@ -178,53 +238,46 @@ def _fill(loads: list[float], positions: tuple[float, ...], total_load: float, p
     wheel 1 (n) itself bound it.  ``tolerance`` lets end loads down to
     ``-tolerance`` pass, clipped to 0.
     """
-    n = len(positions)
+    n: i64 = len(positions)
     front = end_unloading if first == 0 else 0.0
     rear = end_unloading if last == n - 1 else 0.0
-    x_first = positions[first]
-    x_last = positions[last]
-    mean, mean_load, slope = _profile(positions, first, last, total_load + front + rear,
+    mean, mean_load, slope = _profile(pitch, first, last, x_first, x_last, total_load + front + rear,
                                       pitch_moment + front * x_first + rear * x_last)
     load_first = mean_load + slope * (x_first - mean) - front
     load_last = mean_load + slope * (x_last - mean) - rear
     if load_first < -tolerance or load_last < -tolerance:
-        return False
+        return _refused()
     if first > 0:
         if mean_load + slope * (positions[0] - mean) - end_unloading > slack:
-            return False
+            return _refused()
         if first > 1 and mean_load + slope * (positions[first - 1] - mean) > slack:
-            return False
+            return _refused()
         if first > 1 and mean_load + slope * (positions[1] - mean) > slack:
-            return False
+            return _refused()
     if last < n - 1:
         if mean_load + slope * (positions[n - 1] - mean) - end_unloading > slack:
-            return False
+            return _refused()
         if last < n - 2 and mean_load + slope * (positions[last + 1] - mean) > slack:
-            return False
+            return _refused()
         if last < n - 2 and mean_load + slope * (positions[n - 2] - mean) > slack:
-            return False
-    for q in range(n):
-        loads[q] = 0.0
-    for q in range(first + 1, last):
-        loads[q] = mean_load + slope * (positions[q] - mean)
-    loads[first] = max(load_first, 0.0)
-    loads[last] = max(load_last, 0.0)
-    return True
+            return _refused()
+    return first, last, mean, mean_load, slope, max(load_first, 0.0), max(load_last, 0.0)
 
 
-def _profile(positions: tuple[float, ...], first: int, last: int, carried: float,
+def _profile(pitch: float, first: i64, last: i64, x_first: float, x_last: float, carried: float,
              moment: float) -> tuple[float, float, float]:
     """The linear profile over the wheels ``first..last`` that carries ``carried`` with ``moment`` about C.
 
     Returns ``(mean, mean_load, slope)`` of ``p(x) = mean_load + slope (x - mean)``:
     the least-squares line of the module docstring, ``mean`` the run's mean
-    position.  Linear in ``(carried, moment)``.
+    position; ``pitch = x_1 - x_2`` is the wheels' spacing, ``x_first`` and
+    ``x_last`` are the run's end positions.  Linear in ``(carried, moment)``.
     """
-    pitch = positions[0] - positions[1]
     count = last - first + 1
-    mean = 0.5 * (positions[first] + positions[last])
-    spread = pitch * pitch * count * (count * count - 1) / 12.0  # sum (x_q - mean)^2 over the run
-    return mean, carried / count, (moment - carried * mean) / spread
+    mean = 0.5 * (x_first + x_last)
+    # sum (x_q - mean)^2 over the run; float(count) is what float * int does with an int
+    spread = pitch * pitch * float(count) * float(count * count - 1) / 12.0
+    return mean, carried / float(count), (moment - carried * mean) / spread
 
 
 def load_derivatives(positions: tuple[float, ...], loads: list[float]
@@ -254,7 +307,8 @@ def load_derivatives(positions: tuple[float, ...], loads: list[float]
     for derivative, carried, moment in ((d_total, 1.0, 0.0), (d_moment, 0.0, 1.0),
                                         (d_unloading, front + rear,
                                          front * positions[first] + rear * positions[last])):
-        mean, mean_load, slope = _profile(positions, first, last, carried, moment)
+        mean, mean_load, slope = _profile(positions[0] - positions[1], first, last, positions[first],
+                                          positions[last], carried, moment)
         for q in range(first, last + 1):
             derivative[q] = mean_load + slope * (positions[q] - mean)
     d_unloading[first] -= front

@@ -51,6 +51,20 @@ def test_radius_entry_and_ratio_entry_agree():
     assert by_radius.ratio == pytest.approx(1.5, rel=1e-8)
 
 
+def test_the_turns_are_memoised_by_every_argument_and_its_type():
+    """Asked again, the solver gives the same turns; another parameter set, or the same values of
+    another type, are solved for themselves, and changing a returned list changes no later answer."""
+    first = steady_turns(4.0, 1.5, first_only=True)
+    first.append("changed by the caller")
+    again = steady_turns(4.0, 1.5, first_only=True)
+    assert len(again) == 1 and again[0] == first[0]
+    integer_speed = steady_turns(4, 1.5, first_only=True)[0]
+    assert type(integer_speed.speed) is int and type(again[0].speed) is float
+    slippery = steady_turns(4.0, 1.5, track_parameters=TrackParameters(mu_T=0.5), first_only=True)[0]
+    assert slippery.yaw_rate != again[0].yaw_rate
+    assert steady_turns(4.0, 1.5, track_parameters=TrackParameters(), first_only=True) == again
+
+
 @pytest.mark.parametrize("n", [21, 201])
 def test_low_speed_uniform_load_many_wheels_reaches_wongs_closed_form(n):
     """Low speed (no load transfer), uniform load, a tread wide against the track: each track

@@ -45,7 +45,7 @@ from __future__ import annotations
 
 import math
 from functools import lru_cache
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, fields, is_dataclass, replace
 
 import numpy as np
 from scipy.optimize import brentq, minimize_scalar, root
@@ -395,9 +395,38 @@ def steady_turns(speed: float, ratio: float, chassis_parameters: ChassisParamete
     unstable turns alternate (:func:`stability`).
     An empty list: no stationary turn exists (above the critical speed).
     ``first_only`` stops at the first turn (the least side slip).
+
+    The turns are memoised for the process (the last :data:`MEMO_SIZE`
+    argument sets): every run of a brake-steer scenario asks for the same
+    turn, and the answer depends on nothing but the arguments, which are kept
+    apart by type too (see :func:`_memo_key`).
     """
     if not ratio > 1.0:
         raise ValueError(f"ratio = {ratio!r}: a left turn needs outer/inner belt speed > 1")
+    arguments = (speed, ratio, chassis_parameters or ChassisParameters(), track_parameters or TrackParameters(),
+                 max_slip_angle, first_only)
+    return list(_steady_turns(*arguments, _memo_key(arguments)))
+
+
+MEMO_SIZE = 256
+"""How many argument sets of :func:`steady_turns` the process keeps the turns of."""
+
+
+def _memo_key(values) -> tuple:
+    """The types of ``values`` and of every field of those that are dataclasses: what a memo adds to its key.
+
+    Equal values of different types (``5`` and ``5.0``, ``n = 5`` and ``n =
+    5.0`` in a parameter set) hash alike, and a result computed with one may
+    differ from the other's (in its type, so in how it prints).
+    """
+    return tuple((type(value), tuple(type(getattr(value, f.name)) for f in fields(value)))
+                 if is_dataclass(value) else type(value) for value in values)
+
+
+@lru_cache(maxsize=MEMO_SIZE)
+def _steady_turns(speed, ratio, chassis_parameters, track_parameters, max_slip_angle, first_only,
+                  types) -> tuple[SteadyTurn, ...]:
+    """:func:`steady_turns`, memoised: ``types`` is :func:`_memo_key` of the other arguments."""
     chassis, track = _models(chassis_parameters, track_parameters)
     curve = _Curve(speed, chassis, track, max_slip_angle)
     points, crossings = _scan(curve, ratio, first_only)
@@ -414,7 +443,7 @@ def steady_turns(speed: float, ratio: float, chassis_parameters: ChassisParamete
             continue
         branch = "low-slip" if position <= fold else "large-slip"
         turns.append(replace(turn, branch=branch, index=len(turns) + 1))
-    return turns
+    return tuple(turns)
 
 
 def largest_ratio(speed: float, chassis_parameters: ChassisParameters | None = None,

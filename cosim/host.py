@@ -2,7 +2,8 @@
 
 A small convenience layer over fmpy's ``FMU2Slave`` (co-simulation) and
 ``FMU2Model`` (Model Exchange) for scripts, examples, tests and the masters:
-it extracts the FMU once, maps names to value references, captures the
+it extracts the FMU and reads its model description once per process
+(:mod:`cosim.files`), maps names to value references, captures the
 instance's log messages (status, category, text) and gives the FMI status of
 a failed call.  Every call goes through the FMU's real binary.
 
@@ -16,15 +17,16 @@ a failed call.  Every call goes through the FMU's real binary.
 
 from __future__ import annotations
 
-import shutil
 from ctypes import byref
 from pathlib import Path
 
-from fmpy import extract, read_model_description
+from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (FMU2Model, FMU2Slave, calloc, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, free)
 from fmpy.logging import addLoggerProxy
+
+from .files import extract, read_once
 
 __all__ = ["FmuFile", "FmuInstance", "FMICallException", "declared_feedthrough"]
 
@@ -58,13 +60,19 @@ def declared_feedthrough(model_description) -> dict[str, set[str]]:
 
 
 class FmuFile:
-    """An extracted FMU; instantiate it any number of times.  Use as a context manager."""
+    """An extracted FMU; instantiate it any number of times.  Use as a context manager.
+
+    The extraction (:attr:`unzip_dir`) and the model description are the
+    process's (:mod:`cosim.files`): every FmuFile of the same file shares
+    them, so neither may be changed (copy the folder to change a file of it).
+    """
 
     def __init__(self, path):
         self.path = Path(path)
-        self.model_description = read_model_description(str(self.path))
+        self.model_description = read_once(self.path, read_model_description)
         self.variables = {v.name: v for v in self.model_description.modelVariables}
-        self.unzip_dir = extract(str(self.path))
+        self._extraction = extract(self.path)
+        self.unzip_dir = self._extraction.folder
 
     def instantiate(self, instance_name: str, start_values: dict | None = None,
                     logging_on: bool = False, interface: str = "CoSimulation") -> "FmuInstance":
@@ -80,8 +88,11 @@ class FmuFile:
         return instance
 
     def close(self) -> None:
-        """Remove the extracted files (free every instance first)."""
-        shutil.rmtree(self.unzip_dir, ignore_errors=True)
+        """Hand the extracted files back (free every instance first); the process keeps them for its next
+        FmuFile of the same file, and removes them at its exit."""
+        extraction, self._extraction = self._extraction, None
+        if extraction is not None:
+            extraction.close()
 
     def __enter__(self):
         return self

@@ -20,14 +20,13 @@ no particular system; the caller names the connections.
 
 from __future__ import annotations
 
-import shutil
 from collections import defaultdict
 from pathlib import Path
 from typing import Callable, Collection, Iterable
 
 import numpy as np
-from fmpy import extract
 
+from .files import extract
 from .host import FmuFile, FmuInstance
 from .master import CosimulationError, find_variable, guarded_call
 from .names import split_name
@@ -63,8 +62,8 @@ def run_jacobi(ssp: Path, start_values: dict[str, float], inputs: dict[str, Call
         raise ValueError(f"dropped connections not in {ssp}: {', '.join(map(_describe, unknown))}")
     wires = [c for c in system.connections if c not in dropped]
     record = list(record)
-    unzip_dir = extract(str(ssp))
-    files = {source: FmuFile(Path(unzip_dir, source)) for source in set(system.components.values())}
+    package = extract(ssp)
+    files = {source: FmuFile(Path(package.folder, source)) for source in set(system.components.values())}
     instances: dict[str, FmuInstance] = {}
     rows: list[list[float]] = []
     try:
@@ -100,7 +99,7 @@ def run_jacobi(ssp: Path, start_values: dict[str, float], inputs: dict[str, Call
             instance.free()
         for fmu in files.values():
             fmu.close()
-        shutil.rmtree(unzip_dir, ignore_errors=True)
+        package.close()
     return _result(record, rows)
 
 

@@ -43,16 +43,15 @@ import ctypes
 import itertools
 import math
 import operator
-import shutil
 from collections import defaultdict
 from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
-from fmpy import extract
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import fmi2Boolean, fmi2Component, fmi2Integer, fmi2Real, fmi2Status, fmi2ValueReference
 
+from .files import extract
 from .host import FmuFile, FmuInstance, declared_feedthrough
 from .names import split_name
 from .results import Result, match_outputs
@@ -255,11 +254,12 @@ class FmuSystem:
     def __init__(self, ssp_path: Path, start_values: dict | None = None,
                  inputs: dict[str, Callable[[float], float]] | None = None):
         self.system = read_system(Path(ssp_path))
-        self._unzip_dir = extract(str(ssp_path))
-        self._files = {source: FmuFile(Path(self._unzip_dir, source))
-                       for source in set(self.system.components.values())}
+        self._package = extract(ssp_path)  # the process's extraction (cosim.files), handed back at close
+        self._files: dict[str, FmuFile] = {}
         self.instances: dict[str, FmuInstance] = {}
         try:
+            for source in sorted(set(self.system.components.values())):
+                self._files[source] = FmuFile(Path(self._package.folder, source))
             for name, source in self.system.components.items():
                 self.instances[name] = self._files[source].instantiate(name, interface=self.interface)
             self._check_connections()
@@ -398,13 +398,14 @@ class FmuSystem:
 
     # ---- clean-up --------------------------------------------------------------
     def close(self) -> None:
-        """Free every instance and remove the extracted files."""
+        """Free every instance and hand the extracted files back (:mod:`cosim.files`)."""
         for instance in self.instances.values():
             instance.free()
         self.instances = {}
-        for fmu in getattr(self, "_files", {}).values():
+        for fmu in self._files.values():
             fmu.close()
-        shutil.rmtree(self._unzip_dir, ignore_errors=True)
+        self._files = {}
+        self._package.close()
 
     def __enter__(self):
         return self

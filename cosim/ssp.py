@@ -6,7 +6,8 @@ with its unit for every input and output of the FMU, every connection, the
 units and a default experiment.  :func:`read_system` reads a package back with
 fmpy's SSP reader, which validates the SSD against the SSP 1.0 schema: the
 master gets its wiring from the file and from nowhere else.
-:func:`instance_descriptions` reads the model descriptions of its FMUs.
+:func:`instance_descriptions` reads the model descriptions of its FMUs.  Each
+file is read (and extracted) once per process (:mod:`cosim.files`).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from xml.etree.ElementTree import Element, SubElement, register_namespace, tostr
 from fmpy import read_model_description
 from fmpy.ssp.ssd import read_ssd
 
+from .files import extract, read_once
 from .system import Connection, System
 
 SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
@@ -95,8 +97,13 @@ class SystemFile(NamedTuple):
 
 
 def read_system(path: Path) -> SystemFile:
-    """Read an SSP package with fmpy's (schema-validating) SSD reader."""
-    system = read_ssd(str(path)).system
+    """Read an SSP package with fmpy's (schema-validating) SSD reader, once per process and file."""
+    system = read_once(path, _read_system)
+    return SystemFile(system.name, dict(system.components), list(system.connections))
+
+
+def _read_system(path: str) -> SystemFile:
+    system = read_ssd(path).system
     return SystemFile(
         system.name,
         {element.name: element.source for element in system.elements},
@@ -106,14 +113,14 @@ def read_system(path: Path) -> SystemFile:
 
 
 def instance_descriptions(path: Path) -> dict:
-    """Instance name -> the model description (fmpy's) of its FMU, read from the SSP package ``path``."""
+    """Instance name -> the model description (fmpy's) of its FMU, read from the SSP package ``path``.
+
+    The descriptions are the process's (:func:`cosim.files.read_once`): read them, do not change them.
+    """
     system = read_system(Path(path))
-    found = {}
-    with zipfile.ZipFile(path) as package:
-        for instance, source in system.components.items():
-            with package.open(source) as fmu:
-                found[instance] = read_model_description(fmu)
-    return found
+    with extract(path) as package:
+        return {instance: read_once(Path(package.folder, source), read_model_description)
+                for instance, source in system.components.items()}
 
 
 def instance_variables(path: Path) -> dict:

@@ -7,9 +7,11 @@ pythonfmu) and added as instance ``faulty`` to the vehicle system
 ``faulty.fail_time`` its step fails.  Through :class:`cosim.master.Master`
 and through the ``track-cosim`` CLI: the run stops with the instance and the
 time in the message, every row up to the failure is kept (in the CSV for the
-CLI, exit status 1), and every temporary folder (fmpy's extractions of the SSP
-and of each FMU) is removed: the tests give ``tempfile`` a private folder and
-find it empty afterwards.
+CLI, exit status 1), and every extraction of the SSP and of each FMU is
+handed back to the process (:mod:`cosim.files`, which keeps them in its own
+temporary folder for the next run and removes it at exit): none is held
+afterwards, and the tests give ``tempfile`` a private folder and find nothing
+in it but the process's folder.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # the test double's pa
 
 from fmu_build.packaging import build_fmu  # noqa: E402
 from track_cosim import cli  # noqa: E402
+from cosim import files  # noqa: E402
 from cosim.master import CosimulationError, Master  # noqa: E402
 from cosim.ssp import SSC, SSD  # noqa: E402
 
@@ -66,13 +69,31 @@ def faulty_ssp(built_fmus, fault_fmu, tmp_path_factory):
     return path
 
 
+class PrivateTmp:
+    """tempfile's folder for one test, and the extractions held before it (by other tests' fixtures)."""
+
+    def __init__(self, folder: Path):
+        self.folder = folder
+        self.held = set(files.in_use())
+
+    def held_now(self) -> set[str]:
+        """The extractions held now that were not held before the test."""
+        return set(files.in_use()) - self.held
+
+    def left_behind(self) -> list[str]:
+        """What the folder holds besides the process's folder of extractions, and the test's extractions
+        still held."""
+        others = [p.name for p in self.folder.iterdir() if not p.name.startswith(files.PREFIX)]
+        return others + sorted(self.held_now())
+
+
 @pytest.fixture
-def private_tmp(tmp_path, monkeypatch):
+def private_tmp(tmp_path, monkeypatch) -> PrivateTmp:
     """tempfile's folder for this test only: whatever fmpy or the master leave there is theirs."""
     folder = tmp_path / "tmp"
     folder.mkdir()
     monkeypatch.setattr(tempfile, "tempdir", str(folder))
-    return folder
+    return PrivateTmp(folder)
 
 
 def straight_running(master: Master) -> dict:
@@ -91,7 +112,7 @@ def straight_running(master: Master) -> dict:
 def test_the_master_stops_at_the_failing_step_keeping_every_row_before(faulty_ssp, private_tmp, mode, what):
     with pytest.raises(CosimulationError) as failure:
         with Master(faulty_ssp) as master:
-            assert len(list(private_tmp.iterdir())) == 1 + 4  # the SSP and its four FMUs, extracted here
+            assert len(private_tmp.held_now()) == 1 + 4  # the SSP and its four FMUs, extracted
             master.set_start_values({**straight_running(master), "faulty.fail_time": FAIL_TIME,
                                      "faulty.fail_mode": mode})
             master.run(1.0, STEP)
@@ -111,7 +132,7 @@ def test_the_master_stops_at_the_failing_step_keeping_every_row_before(faulty_ss
     # the fault FMU's own clock is in the record: every row is a real, completed communication point
     assert np.allclose(failure.value.result.column("faulty.t"), expected, rtol=0, atol=1e-9)
     assert np.all(np.isfinite(rows))
-    assert list(private_tmp.iterdir()) == []  # the SSP's and every FMU's extraction are gone
+    assert private_tmp.left_behind() == []  # the SSP's and every FMU's extraction are handed back
 
 
 def test_the_cli_writes_the_rows_before_the_failure_and_exits_non_zero(faulty_ssp, private_tmp, tmp_path,
@@ -133,7 +154,7 @@ def test_the_cli_writes_the_rows_before_the_failure_and_exits_non_zero(faulty_ss
     assert rows[-1, 0] == pytest.approx(FAIL_TIME, abs=1e-12)
     assert np.allclose(rows[:, header.index("faulty.t")], rows[:, 0], atol=1e-9)
     assert not (out / "faulty.png").exists()  # a failed run is not plotted as if it were complete
-    assert list(private_tmp.iterdir()) == []
+    assert private_tmp.left_behind() == []
 
 
 def test_a_failed_run_leaves_the_process_able_to_run_again(faulty_ssp, private_tmp):
@@ -146,4 +167,4 @@ def test_a_failed_run_leaves_the_process_able_to_run_again(faulty_ssp, private_t
                 master.run(1.0, STEP)
         lengths.append(len(failure.value.result.rows))
     assert lengths == [round(FAIL_TIME / STEP) + 1] * 2
-    assert list(private_tmp.iterdir()) == []
+    assert private_tmp.left_behind() == []

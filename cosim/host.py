@@ -101,8 +101,43 @@ class FmuFile:
         self.close()
 
 
-INTERFACES = {"CoSimulation": ("coSimulation", FMU2Slave), "ModelExchange": ("modelExchange", FMU2Model)}
-"""FMI interface -> (its attribute in fmpy's model description, fmpy's class of its instances)."""
+class _SignaturesOnce:
+    """fmpy's instance classes, reading the FMI functions' signatures once per class instead of per instance.
+
+    fmpy's ``_loadFunctions`` gives each function of the instance's shared
+    library the argument names and types and the result type of the
+    ``fmi2*`` method of the same name, read with ``inspect`` from every
+    method of the class, for every instance: about as much as the rest of
+    fmi2Instantiate.  The first instance of a class runs it; every later one
+    gives its library's functions the same attributes from the table it left.
+    """
+
+    _tables: dict[type, list[tuple]] = {}
+
+    def _loadFunctions(self) -> None:
+        table = self._tables.get(type(self))
+        if table is None:
+            super()._loadFunctions()  # type: ignore[misc]
+            self._tables[type(self)] = [(name, f.argnames, f.argtypes, f.restype)
+                                        for name, f in self._functions.items()]  # type: ignore[attr-defined]
+            return
+        dll, functions = self.dll, self._functions  # type: ignore[attr-defined]
+        for name, argnames, argtypes, restype in table:
+            function = getattr(dll, name)
+            function.argnames, function.argtypes, function.restype = argnames, argtypes, restype
+            functions[name] = function
+
+
+class FMU2SlaveOfHost(_SignaturesOnce, FMU2Slave):
+    """fmpy's FMU2Slave (:class:`_SignaturesOnce`); fmpy names its FMI 2.0 classes ``FMU2...``."""
+
+
+class FMU2ModelOfHost(_SignaturesOnce, FMU2Model):
+    """fmpy's FMU2Model (:class:`_SignaturesOnce`)."""
+
+
+INTERFACES = {"CoSimulation": ("coSimulation", FMU2SlaveOfHost), "ModelExchange": ("modelExchange", FMU2ModelOfHost)}
+"""FMI interface -> (its attribute in fmpy's model description, the fmpy class of its instances)."""
 
 
 class FmuInstance:

@@ -1,7 +1,9 @@
 """Each zip file extracted and read once per process (cosim.files), never served for a changed file.
 
 Through fmpy with the built TrackModule: two FmuFiles of one file share the
-extraction and the model description, and the instances of both run.  With
+extraction and the model description, and the instances of both run; an
+instance after the first gives its FMI functions the signatures fmpy's own
+instance class reads for itself (cosim.host reads them once per class).  With
 small zip files: a file rewritten with other content of the same size and
 modification time is extracted and read afresh; the extractions nobody holds
 beyond ``KEPT`` are removed, a held one never; the process's folder is
@@ -17,6 +19,8 @@ import sys
 import textwrap
 import zipfile
 from pathlib import Path
+
+from fmpy.fmi2 import FMU2Model, FMU2Slave
 
 from cosim import files
 from cosim.host import FmuFile
@@ -55,6 +59,27 @@ def test_two_fmu_files_of_one_fmu_share_its_extraction_and_both_run(built_fmus):
         assert first.unzip_dir in files.in_use()
     with FmuFile(path) as third:
         assert third.unzip_dir == first.unzip_dir  # kept for the process, not extracted again
+
+
+def test_every_instance_gives_its_fmi_functions_fmpys_signatures(built_fmus):
+    with FmuFile(built_fmus["TrackModule"]) as fmu:
+        for interface, fmpy_class in (("CoSimulation", FMU2Slave), ("ModelExchange", FMU2Model)):
+            instances = [fmu.instantiate(f"track_{k}", interface=interface) for k in range(2)]
+            try:
+                own = fmpy_class(guid=fmu.model_description.guid, unzipDirectory=fmu.unzip_dir,
+                                 modelIdentifier="TrackModule", instanceName="fmpy's")
+                for instance in instances:
+                    functions = instance.slave._functions
+                    assert sorted(functions) == sorted(own._functions)
+                    for name, function in own._functions.items():
+                        mine = functions[name]
+                        assert (mine.argnames, mine.argtypes, mine.restype) == (
+                            function.argnames, function.argtypes, function.restype), name
+                        assert mine is getattr(instance.slave.dll, name)  # its own library's function
+                own.freeLibrary()
+            finally:
+                for instance in instances:
+                    instance.free()
 
 
 def test_a_file_rewritten_with_the_same_size_and_time_is_extracted_and_read_afresh(tmp_path):

@@ -311,8 +311,9 @@ class FmuSystem:
     def reset(self) -> None:
         """Return every instance to its state after instantiation (fmi2Reset), for the next run.
 
-        Reusing the instances saves the extraction and instantiation of every
-        FMU; the start values must be set again.
+        Reusing the instances saves the instantiation of every FMU (the
+        files are extracted once per process anyway, :mod:`cosim.files`); the
+        start values must be set again.
         """
         for instance in self.instances.values():
             guarded_call(instance, "fmi2Reset", [], 0.0, instance.slave.reset)

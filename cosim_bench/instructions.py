@@ -12,9 +12,11 @@ cosim_bench.instructions --child ...`` under ``valgrind --tool=callgrind``):
 - per vehicle step: a 100- and a 1100-step brake-steer run at 1e-3 s
   (``TrackedVehicle.ssp``, :func:`track_cosim.scenario.run_scenario`), the
   difference / 1000, so the process start and the run's set-up do not count;
-- per run set-up (extraction, instantiation, initialisation, and what
-  ``run_scenario`` does around the steps): a process making two 100-step runs
-  less the process making one, less 100 steps;
+- per run set-up (instantiation, initialisation, and what ``run_scenario``
+  does around the steps; the process's first run extracts and reads the
+  files and solves the stationary turn for both, :mod:`cosim.files`): a
+  process making two 100-step runs less the process making one, less 100
+  steps;
 - per force-law evaluation (:meth:`track_fmu.track.Track.respond`, n = 5, a
   turning, sliding track, the arguments of the benchmark's wall time): 1000
   and 11000 evaluations, the difference / 10000.
@@ -199,7 +201,7 @@ def report(ssp: Path, repeats: int = 7, profile: bool = False) -> int:
     print(f"vehicle step, brake-steer at 1e-3 s     {_si(counts.per_step)} instructions/step       "
           f"{1e6 * wall_step:9.1f} us/step         (a {SHORT}- and a {LONG}-step run)")
     print(f"one run's set-up                        {_si(counts.per_setup)} instructions           "
-          f"{1e3 * wall_setup:9.1f} ms              (extract, instantiate, initialise: a second "
+          f"{1e3 * wall_setup:9.1f} ms              (instantiate, initialise: a second "
           f"{SHORT}-step run in the process, less its steps)")
     print(f"process start to a {SHORT}-step run's end   {_si(counts.one_run)} instructions")
     print(f"force law alone, n = {FORCE_LAW_N}                  {_si(counts.per_evaluation)} "

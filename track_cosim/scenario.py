@@ -226,8 +226,8 @@ def run_scenarios(scenarios, ssp: Path, step: float | None = None, stop_time: fl
                   progress=None, outputs=None, keep=(), interface: Interface = CO_SIMULATION) -> list[Result]:
     """Run several scenarios on one SSP system, one after the other on the same FMU instances.
 
-    Between runs the instances are reset (fmi2Reset) instead of extracted and
-    instantiated again, which is most of the cost of a short run.  ``step``
+    Between runs the instances are reset (fmi2Reset) instead of instantiated
+    again, which is most of the set-up of a run after the process's first.  ``step``
     and ``stop_time`` default to each scenario's own.
     """
     scenarios = [s if isinstance(s, Scenario) else load(s) for s in scenarios]

@@ -3,9 +3,10 @@
 :func:`run_point` runs in a Dask worker: it sets the point's values on the
 scenario (:func:`configure`), takes a brake-steer point's torques from the
 stationary solver, runs the co-simulation
-(:func:`track_cosim.scenario.run_scenario`, which extracts its own copy of
-the FMUs from the SSP file: FMU instances cannot cross processes) and
-summarises it with :mod:`track_cosim.metrics`.
+(:func:`track_cosim.scenario.run_scenario`, which instantiates the FMUs in
+the worker: FMU instances cannot cross processes; the worker extracts and
+reads the files once, :mod:`cosim.files`) and summarises it with
+:mod:`track_cosim.metrics`.
 
 **Above the critical speed** (brake-steer scenarios) the stationary solver
 has no full-brake turn to take the engine and brake torques from.  With the

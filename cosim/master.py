@@ -84,23 +84,31 @@ FMI2_WARNING = 1
 """fmi2Warning: a status above it is a failed call."""
 
 _PROTOTYPES = {
-    "fmi2GetReal": (fmi2Component, ctypes.POINTER(fmi2ValueReference), ctypes.c_size_t, ctypes.POINTER(fmi2Real)),
-    "fmi2GetInteger": (fmi2Component, ctypes.POINTER(fmi2ValueReference), ctypes.c_size_t,
-                       ctypes.POINTER(fmi2Integer)),
-    "fmi2SetReal": (fmi2Component, ctypes.POINTER(fmi2ValueReference), ctypes.c_size_t, ctypes.POINTER(fmi2Real)),
-    "fmi2DoStep": (fmi2Component, fmi2Real, fmi2Real, fmi2Boolean),
     "fmi2SetTime": (fmi2Component, fmi2Real),
     "fmi2SetContinuousStates": (fmi2Component, ctypes.POINTER(fmi2Real), ctypes.c_size_t),
     "fmi2GetDerivatives": (fmi2Component, ctypes.POINTER(fmi2Real), ctypes.c_size_t),
     "fmi2GetEventIndicators": (fmi2Component, ctypes.POINTER(fmi2Real), ctypes.c_size_t),
 }
-"""The argument types of the FMI 2.0 functions the masters' loops call directly (fmi2Functions.h)."""
+"""The argument types of the FMI 2.0 functions the Model Exchange loop calls directly (fmi2Functions.h)."""
+
+_UNDECLARED = {"fmi2GetReal", "fmi2GetInteger", "fmi2SetReal", "fmi2DoStep"}
+"""The FMI functions of the co-simulation step, called without declared argument types.
+
+Their callers pass ctypes objects of the C types, built once (the
+component as ``fmi2Component``, the value references and values as
+arrays, the counts as ``c_size_t``, the times as ``fmi2Real``, which
+fmi2DoStep's caller updates): ctypes passes those as they are, where
+declared ``argtypes`` would convert every argument of every call through
+its type's ``from_param``, called through the interpreter.
+"""
 
 
 def c_function(instance: FmuInstance, name: str):
-    """The FMI function ``name`` of the instance's shared library as loaded by fmpy, with its C prototype."""
+    """The FMI function ``name`` of the instance's shared library as loaded by fmpy, returning its status,
+    with its C prototype unless it is one of :data:`_UNDECLARED`."""
     function = instance.slave.dll[name]
-    function.argtypes = _PROTOTYPES[name]
+    if name not in _UNDECLARED:
+        function.argtypes = _PROTOTYPES[name]
     function.restype = fmi2Status
     return function
 
@@ -147,8 +155,9 @@ class _Setter:
         self.target, self.wires = target, wires
         self.values = (ctypes.c_double * n)()
         self._set = c_function(target, "fmi2SetReal")
-        self._arguments = (target.slave.component, (ctypes.c_uint * n)(*target.value_references(inputs, "Real")),
-                           ctypes.c_size_t(n), self.values)
+        self._arguments = (fmi2Component(target.slave.component),
+                           (fmi2ValueReference * n)(*target.value_references(inputs, "Real")), ctypes.c_size_t(n),
+                           self.values)
 
     def set(self, values, time: float) -> None:
         """fmi2SetReal of ``values`` (a sequence, one per input); raises CosimulationError if it fails."""
@@ -170,15 +179,16 @@ class _Reader:
         self.real_names, self.integer_names = list(real_names), list(integer_names)
         self.names = self.real_names + self.integer_names
         self.values: list[float] = []
-        self.reals = (ctypes.c_double * len(self.real_names))()
-        self.integers = (ctypes.c_int * len(self.integer_names))()
+        nr, ni = len(self.real_names), len(self.integer_names)
+        self.reals = (fmi2Real * nr)()
+        self.integers = (fmi2Integer * ni)()
         self._get_real, self._get_integer = c_function(instance, "fmi2GetReal"), c_function(instance,
                                                                                              "fmi2GetInteger")
-        component = instance.slave.component
-        self._real_arguments = (component, (ctypes.c_uint * len(self.real_names))(
-            *instance.value_references(self.real_names, "Real")), len(self.real_names), self.reals)
-        self._integer_arguments = (component, (ctypes.c_uint * len(self.integer_names))(
-            *instance.value_references(self.integer_names, "Integer")), len(self.integer_names), self.integers)
+        component = fmi2Component(instance.slave.component)
+        self._real_arguments = (component, (fmi2ValueReference * nr)(
+            *instance.value_references(self.real_names, "Real")), ctypes.c_size_t(nr), self.reals)
+        self._integer_arguments = (component, (fmi2ValueReference * ni)(
+            *instance.value_references(self.integer_names, "Integer")), ctypes.c_size_t(ni), self.integers)
 
     @classmethod
     def record(cls, instance: FmuInstance, read: Read) -> "_Reader":
@@ -442,15 +452,18 @@ class Master(FmuSystem):
         with self._keeping(rows):
             for instance in self.instances.values():
                 guarded_call(instance, "initialisation", [], time, lambda i=instance: i.initialize(start_time))
-            stepping = [(instance, instance.slave.component, c_function(instance, "fmi2DoStep"))
+            now = fmi2Real()  # the time of every fmi2DoStep, set once per step
+            stepping = [(instance, c_function(instance, "fmi2DoStep"),
+                         (fmi2Component(instance.slave.component), now, fmi2Real(step), fmi2Boolean(1)))
                         for instance in self.instances.values()]
             for k in range(steps):
                 time = start_time + k * step
                 exchange(time)
                 if k % every == 0:
                     rows.append([time] + record(time))
-                for instance, component, do_step in stepping:
-                    status = do_step(component, time, step, 1)
+                now.value = time
+                for instance, do_step, arguments in stepping:
+                    status = do_step(*arguments)
                     if status > FMI2_WARNING:
                         raise failed_call(instance, "fmi2DoStep", (), time, FMICallException("fmi2DoStep", status))
                 if progress is not None:

@@ -10,8 +10,14 @@ for Integer outputs), each set one ``fmi2SetReal``, on value-reference and
 value arrays built once; a read that also serves as the record costs no
 extra call.  Input signals are set only when their value changes.  The
 stepping loop calls the FMI functions of each FMU's shared library directly
-(fmpy's ``FMU2Slave.dll``, with the FMI 2.0 prototypes declared here) and
-checks their status itself: fmpy's wrappers add a Python call to each FMI call.
+(fmpy's ``FMU2Slave.dll``) with ctypes arguments built once, and checks their
+status itself: fmpy's wrappers add a Python call to each FMI call.
+
+No value passes through a Python object: the reads write into one buffer
+of doubles, the sets pass the FMUs their values from there (or from one
+array per level that one ``take`` fills from it), and the record appends
+the row's bytes, which lie side by side in the buffer when every output is
+recorded.
 
 Stability over communication steps from 1e-4 s to 0.1 s does not come from the
 master: the FMUs exchange their stiff signals with their step derivatives and
@@ -40,9 +46,8 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
-import itertools
+import functools
 import math
-import operator
 import shutil
 from collections import defaultdict
 from pathlib import Path
@@ -147,104 +152,103 @@ def guarded_call(instance: FmuInstance, call: str, variables, time: float, actio
         raise failed_call(instance, call, variables, time, failure) from failure
 
 
-class _Setter:
-    """One fmi2SetReal of a fixed list of inputs of one instance; ``wires`` name them in errors."""
+REAL_SIZE = ctypes.sizeof(fmi2Real)
 
-    def __init__(self, target: FmuInstance, inputs: Sequence[str], wires: list[str]):
+_Call = tuple[Callable[..., int], tuple, tuple[FmuInstance, str, Sequence[str]]]
+"""One FMI call of the step: (the function, its arguments, (the instance, the call's name, the variables) for
+its error)."""
+
+
+def _call_all(calls: list[_Call], time: float) -> None:
+    """Make the ``calls`` in order; the first that fails raises CosimulationError."""
+    for function, arguments, (instance, name, variables) in calls:
+        status = function(*arguments)
+        if status > FMI2_WARNING:
+            raise failed_call(instance, name, variables, time, FMICallException(name, status))
+
+
+class _Setter:
+    """One fmi2SetReal of a fixed list of inputs of one instance from ``values``; ``wires`` name them in errors.
+
+    ``values`` is an array of the inputs' values: the setter's own (default),
+    or a place in the system's buffer that the exchange fills (a view).
+    """
+
+    def __init__(self, target: FmuInstance, inputs: Sequence[str], wires: list[str], values=None):
         n = len(inputs)
         self.target, self.wires = target, wires
-        self.values = (ctypes.c_double * n)()
-        self._set = c_function(target, "fmi2SetReal")
-        self._arguments = (fmi2Component(target.slave.component),
-                           (fmi2ValueReference * n)(*target.value_references(inputs, "Real")), ctypes.c_size_t(n),
-                           self.values)
+        self.values = (fmi2Real * n)() if values is None else values
+        self.call: _Call = (c_function(target, "fmi2SetReal"), (
+            fmi2Component(target.slave.component), (fmi2ValueReference * n)(*target.value_references(inputs, "Real")),
+            ctypes.c_size_t(n), self.values), (target, "fmi2SetReal", wires))
 
     def set(self, values, time: float) -> None:
         """fmi2SetReal of ``values`` (a sequence, one per input); raises CosimulationError if it fails."""
         self.values[:] = values
-        status = self._set(*self._arguments)
-        if status > FMI2_WARNING:
-            raise failed_call(self.target, "fmi2SetReal", self.wires, time, FMICallException("fmi2SetReal", status))
+        _call_all([self.call], time)
 
 
 class _Reader:
     """One read (fmi2GetReal, and fmi2GetInteger if any) of a fixed list of outputs of one instance.
 
-    ``names`` are the Reals, then the Integers; ``values`` holds the last
-    read in that order, the Integers as floats.
+    ``names`` are the Real outputs, then the Integers; the read leaves their
+    values in that order at ``offset`` in the system's buffer, the Integers as
+    floats (:attr:`conversion` copies them there).
     """
 
-    def __init__(self, instance: FmuInstance, real_names: Sequence[str], integer_names: Sequence[str] = ()):
-        self.instance = instance
-        self.real_names, self.integer_names = list(real_names), list(integer_names)
-        self.names = self.real_names + self.integer_names
-        self.values: list[float] = []
-        nr, ni = len(self.real_names), len(self.integer_names)
-        self.reals = (fmi2Real * nr)()
-        self.integers = (fmi2Integer * ni)()
-        self._get_real, self._get_integer = c_function(instance, "fmi2GetReal"), c_function(instance,
-                                                                                             "fmi2GetInteger")
-        component = fmi2Component(instance.slave.component)
-        self._real_arguments = (component, (fmi2ValueReference * nr)(
-            *instance.value_references(self.real_names, "Real")), ctypes.c_size_t(nr), self.reals)
-        self._integer_arguments = (component, (fmi2ValueReference * ni)(
-            *instance.value_references(self.integer_names, "Integer")), ctypes.c_size_t(ni), self.integers)
-
-    @classmethod
-    def record(cls, instance: FmuInstance, read: Read) -> "_Reader":
-        """The reader of a record read: its Real and Integer outputs."""
+    def __init__(self, instance: FmuInstance, outputs: Sequence[str], buffer, offset: int):
         variables = instance.fmu.variables
-        return cls(instance, [name for name in read.outputs if variables[name].type == "Real"],
-                   [name for name in read.outputs if variables[name].type == "Integer"])
+        self.instance, self.offset = instance, offset
+        self.real_names = [name for name in outputs if variables[name].type == "Real"]
+        self.integer_names = [name for name in outputs if variables[name].type == "Integer"]
+        self.names = self.real_names + self.integer_names
+        nr, ni = len(self.real_names), len(self.integer_names)
+        integers = (fmi2Integer * ni)()
+        component = fmi2Component(instance.slave.component)
+        self.calls: list[_Call] = [
+            (c_function(instance, function), (
+                component, (fmi2ValueReference * len(names))(*instance.value_references(names, kind)),
+                ctypes.c_size_t(len(names)), values), (instance, function, names))
+            for function, names, kind, values in (
+                ("fmi2GetReal", self.real_names, "Real", (fmi2Real * nr).from_buffer(buffer, offset * REAL_SIZE)),
+                ("fmi2GetInteger", self.integer_names, "Integer", integers))
+            if names]
+        self.conversion = ((fmi2Real * ni).from_buffer(buffer, (offset + nr) * REAL_SIZE), integers) if ni else None
+        """(the Integers' place in the buffer, the array fmi2GetInteger fills), None without Integers."""
 
     def columns(self) -> list[str]:
         return [f"{self.instance.name}.{n}" for n in self.names]
 
-    def read(self, time: float) -> list[float]:
-        """Read the outputs into :attr:`values` and return them; raises CosimulationError if a call fails."""
-        if self.real_names:
-            status = self._get_real(*self._real_arguments)
-            if status > FMI2_WARNING:
-                raise failed_call(self.instance, "fmi2GetReal", self.real_names, time,
-                                  FMICallException("fmi2GetReal", status))
-        if self.integer_names:
-            status = self._get_integer(*self._integer_arguments)
-            if status > FMI2_WARNING:
-                raise failed_call(self.instance, "fmi2GetInteger", self.integer_names, time,
-                                  FMICallException("fmi2GetInteger", status))
-            # a ctypes array's slice is a list made in C, several times faster than list() of it
-            self.values = self.reals[:] + [float(i) for i in self.integers[:]]
-        else:
-            self.values = self.reals[:]
-        return self.values
+
+class _Reads:
+    """The calls of some reads, and the copies of their Integers into the buffer as floats."""
+
+    def __init__(self, readers: list[_Reader]):
+        self.calls = [call for reader in readers for call in reader.calls]
+        self.conversions = [reader.conversion for reader in readers if reader.conversion is not None]
+
+    def read(self, time: float) -> None:
+        _call_all(self.calls, time)
+        for floats, integers in self.conversions:
+            floats[:] = integers
 
 
 class _Level:
-    """The calls of one level of the schedule: its reads, then its sets."""
+    """The calls of one level of the schedule: its reads, the gathering of the values to set, its sets.
 
-    def __init__(self, readers: list[_Reader], setters: list[tuple[Callable[[], tuple], _Setter]]):
+    A setter whose values lie side by side in the system's buffer, in its
+    inputs' order, sets them from there; the others' values are gathered by
+    one ``take`` from the buffer into one array of the level, where their
+    arrays lie.
+    """
+
+    def __init__(self, readers: list[_Reader], setters: list[_Setter], gather: Callable[[], object] | None):
         self.readers = readers
+        self.reads = _Reads(readers)
         self.setters = setters
-        """(gathers the target's values from the readers' last reads, setter)"""
-
-
-def _picker(indices: list[int]) -> Callable[[list], tuple]:
-    """A function taking the items at ``indices`` of a list, as a tuple."""
-    return operator.itemgetter(*indices) if len(indices) > 1 else lambda values, i=indices[0]: (values[i],)
-
-
-def _gather(parts: list[tuple[_Reader, Callable[[list], tuple]]]) -> Callable[[], tuple]:
-    """A function joining, in order, the values each ``(reader, picker)`` picks from the reader's last read."""
-    if len(parts) == 1:
-        (reader, pick), = parts
-        return lambda: pick(reader.values)
-
-    def gather() -> tuple:
-        values: tuple = ()
-        for reader, pick in parts:
-            values += pick(reader.values)
-        return values
-    return gather
+        self.gather = gather
+        """``take`` of the values of the setters not set from the buffer; None if there are none."""
+        self.sets = [setter.call for setter in setters]
 
 
 class FmuSystem:
@@ -332,24 +336,46 @@ class FmuSystem:
 
         Every instance has one record reader (:attr:`_recorders`): the read of
         a level that the schedule marks as the record, else a read after the
-        exchange.
+        exchange.  The readers read into one buffer (:attr:`_buffer`): the
+        time of the record, the record readers' outputs in record order (a
+        record row as it is, when it takes every output), then the other reads.
         """
         records = {read.instance: read for level in schedule.levels for read in level.reads if read.records}
         records.update({read.instance: read for read in schedule.recorded_after})
-        self._recorders = {name: _Reader.record(instance, records[name]) for name, instance in self.instances.items()}
+        others = [read for level in schedule.levels for read in level.reads if not read.records]
+        self._buffer = (fmi2Real * (1 + sum(len(read.outputs) for read in [*records.values(), *others])))()
+        self._buffer_array = np.frombuffer(self._buffer, dtype=float)
+        offset = 1
+
+        def reader(read: Read) -> _Reader:
+            nonlocal offset
+            made = _Reader(self.instances[read.instance], read.outputs, self._buffer, offset)
+            offset += len(made.names)
+            return made
+        self._recorders = {name: reader(records[name]) for name in self.instances}
         levels = []
         for level in schedule.levels:
-            readers = {read.instance: self._recorders[read.instance] if read.records
-                       else _Reader(self.instances[read.instance], read.outputs) for read in level.reads}
-            setters = []
+            readers = {read.instance: self._recorders[read.instance] if read.records else reader(read)
+                       for read in level.reads}
+            places, gathered = [], []  # per set: (its values' array, offset in it); the positions gathered
             for wiring in level.sets:
+                positions = [readers[source].offset + readers[source].names.index(output)
+                             for source, output in wiring.sources]
+                if positions == list(range(positions[0], positions[0] + len(positions))):
+                    places.append((self._buffer, positions[0]))
+                else:
+                    places.append((None, len(gathered)))
+                    gathered += positions
+            into = (fmi2Real * len(gathered))()
+            setters = []
+            for wiring, (array, at) in zip(level.sets, places):
                 wires = [f"{source}.{output} -> {wiring.target}.{name}"
                          for (source, output), name in zip(wiring.sources, wiring.inputs)]
-                setter = _Setter(self.instances[wiring.target], wiring.inputs, wires)
-                parts = [(readers[source], _picker([readers[source].names.index(output) for _, output in group]))
-                         for source, group in itertools.groupby(wiring.sources, key=operator.itemgetter(0))]
-                setters.append((_gather(parts), setter))
-            levels.append(_Level(list(readers.values()), setters))
+                values = (fmi2Real * len(wiring.inputs)).from_buffer(into if array is None else array, REAL_SIZE * at)
+                setters.append(_Setter(self.instances[wiring.target], wiring.inputs, wires, values))
+            gather = functools.partial(self._buffer_array.take, np.array(gathered, dtype=np.intp), None,
+                                       np.frombuffer(into, dtype=float), "clip") if gathered else None
+            levels.append(_Level(list(readers.values()), setters, gather))
         return levels, [self._recorders[read.instance] for read in schedule.recorded_after]
 
     # ---- the exchange -----------------------------------------------------------
@@ -361,50 +387,54 @@ class FmuSystem:
                 setter.set(values, time)
                 self._inputs_set[k] = values
         for level in self._levels:
-            for reader in level.readers:
-                reader.read(time)
-            for gather, setter in level.setters:
-                setter.set(gather(), time)
+            level.reads.read(time)
+            if level.gather is not None:
+                level.gather()
+            _call_all(level.sets, time)
 
     def _select(self, outputs: Sequence[str] | None, keep: Sequence[str] = ()) -> None:
         """Record the outputs ``outputs`` select (:func:`match_outputs`; None: all) and those of ``keep``
-        the system has: the columns, and per recorder what to take from its read."""
+        the system has, from now on: the columns, the reads after the exchange, the row's place in the
+        buffer (or the ``take`` of its values from there), and an empty record."""
         chosen = set(self.outputs if outputs is None else match_outputs(self.outputs, outputs))
         chosen |= set(keep) & set(self.outputs)
-        self._picks = []
-        for recorder in self._recorders.values():
-            indices = [k for k, column in enumerate(recorder.columns()) if column in chosen]
-            if indices:
-                whole = len(indices) == len(recorder.names)
-                self._picks.append((recorder, None if whole else _picker(indices)))
-        picked = {id(recorder) for recorder, _ in self._picks}
-        self._late_reads = [r for r in self._recorded_late if id(r) in picked]
+        positions = [0] + [recorder.offset + k for recorder in self._recorders.values()
+                           for k, column in enumerate(recorder.columns()) if column in chosen]
+        self._late_reads = _Reads([r for r in self._recorded_late if chosen & set(r.columns())])
         self.columns = ["time"] + [c for r in self._recorders.values() for c in r.columns() if c in chosen]
+        if positions == list(range(len(positions))):
+            self._pick, self._row = None, memoryview(self._buffer)[:len(positions)]
+        else:
+            row = np.empty(len(positions))
+            self._pick, self._row = functools.partial(self._buffer_array.take, np.array(positions, dtype=np.intp),
+                                                      None, row, "clip"), memoryview(row)
+        self._rows = bytearray()
 
-    def _record(self, time: float) -> list[float]:
-        """The chosen outputs of the communication point just exchanged (reading the instances not read in it)."""
-        for recorder in self._late_reads:
-            recorder.read(time)
-        row: list[float] = []
-        for recorder, pick in self._picks:
-            row += recorder.values if pick is None else pick(recorder.values)
-        return row
+    def _record(self, time: float) -> None:
+        """Record the chosen outputs of the communication point just exchanged at ``time`` (reading the
+        instances not read in it)."""
+        self._late_reads.read(time)
+        self._buffer[0] = time
+        if self._pick is not None:
+            self._pick()
+        self._rows += self._row
 
-    def _result(self, rows) -> Result:
-        return Result(self.columns, np.array(rows, dtype=float).reshape(len(rows), len(self.columns)),
+    def _result(self) -> Result:
+        """The record so far."""
+        return Result(self.columns, np.frombuffer(self._rows, dtype=float).reshape(-1, len(self.columns)),
                       [self.units[c] for c in self.columns])
 
     @contextlib.contextmanager
-    def _keeping(self, rows: list):
+    def _keeping(self):
         """A run's failure path: a failed FMU call or a KeyboardInterrupt between FMU calls (a progress
         callback) carries every row recorded so far, as :class:`CosimulationError` or :class:`Interrupted`."""
         try:
             yield
         except CosimulationError as failure:
-            failure.result = self._result(rows)
+            failure.result = self._result()
             raise
         except KeyboardInterrupt:
-            raise Interrupted(self._result(rows)) from None
+            raise Interrupted(self._result()) from None
 
     # ---- clean-up --------------------------------------------------------------
     def close(self) -> None:
@@ -445,30 +475,26 @@ class Master(FmuSystem):
         steps = communication_steps(stop_time, step, start_time)
         every = record_every(step, output_interval)
         self._select(outputs, keep)
-        rows: list[list[float]] = []
         time = start_time
         self._inputs_set = [None] * len(self._inputs)  # start values may have changed the inputs: set all
         exchange, record = self._exchange, self._record
-        with self._keeping(rows):
+        with self._keeping():
             for instance in self.instances.values():
                 guarded_call(instance, "initialisation", [], time, lambda i=instance: i.initialize(start_time))
             now = fmi2Real()  # the time of every fmi2DoStep, set once per step
-            stepping = [(instance, c_function(instance, "fmi2DoStep"),
-                         (fmi2Component(instance.slave.component), now, fmi2Real(step), fmi2Boolean(1)))
-                        for instance in self.instances.values()]
+            stepping = [(c_function(instance, "fmi2DoStep"),
+                         (fmi2Component(instance.slave.component), now, fmi2Real(step), fmi2Boolean(1)),
+                         (instance, "fmi2DoStep", ())) for instance in self.instances.values()]
             for k in range(steps):
                 time = start_time + k * step
                 exchange(time)
                 if k % every == 0:
-                    rows.append([time] + record(time))
+                    record(time)
                 now.value = time
-                for instance, do_step, arguments in stepping:
-                    status = do_step(*arguments)
-                    if status > FMI2_WARNING:
-                        raise failed_call(instance, "fmi2DoStep", (), time, FMICallException("fmi2DoStep", status))
+                _call_all(stepping, time)
                 if progress is not None:
                     progress((k + 1) / steps)
             time = start_time + steps * step
             exchange(time)
-            rows.append([time] + record(time))
-        return self._result(rows)
+            record(time)
+        return self._result()

@@ -392,7 +392,7 @@ class ModelExchange(FmuSystem):
     # ---- events ----------------------------------------------------------------------------------
     def _set_inputs_now(self) -> list[tuple[float, ...]]:
         """The values of every connected input as last set."""
-        return [tuple(setter.values) for level in self._levels for _, setter in level.setters]
+        return [tuple(setter.values) for level in self._levels for setter in level.setters]
 
     def _event(self, time: float) -> tuple[np.ndarray, float]:
         """The event iteration at ``time`` (every instance in event mode); then continuous-time mode.
@@ -506,9 +506,8 @@ class ModelExchange(FmuSystem):
         self.statistics = Statistics()
         self._inputs_set = [None] * len(self._inputs)  # start values may have changed the inputs: set all
         self._key, self._signal_limit = None, math.inf
-        rows: list[list[float]] = []
         time = start_time
-        with self._keeping(rows):
+        with self._keeping():
             for instance in self.instances.values():
                 guarded_call(instance, "initialisation", [], time, lambda i=instance: i.initialize(start_time))
             x, time_event = self._event(time)
@@ -517,7 +516,7 @@ class ModelExchange(FmuSystem):
                 end = min(stop, time_event, *self.breakpoints[bisect.bisect_right(self.breakpoints, time):][:1])
                 if end in self.breakpoints:
                     self._signal_limit = float(np.nextafter(end, -math.inf))
-                time, x, pending, event = self._integrate(time, x, end, grid, pending, rows, progress, start_time)
+                time, x, pending, event = self._integrate(time, x, end, grid, pending, progress, start_time)
                 self._signal_limit = math.inf
                 if not event and time >= stop:
                     break
@@ -535,11 +534,11 @@ class ModelExchange(FmuSystem):
                 last_event = time
             for record_time in grid[pending:]:
                 self._point(record_time, x)
-                rows.append([record_time] + self._record(record_time))
-        return self._result(rows)
+                self._record(record_time)
+        return self._result()
 
     def _integrate(self, time: float, x: np.ndarray, end: float, grid: list[float], pending: int,
-                   rows: list, progress, start_time: float) -> tuple[float, np.ndarray, int, bool]:
+                   progress, start_time: float) -> tuple[float, np.ndarray, int, bool]:
         """Integrate from ``(time, x)`` towards ``end`` until a state event or ``end``, recording the grid.
 
         Returns the time reached, the state there, the index of the next
@@ -566,7 +565,7 @@ class ModelExchange(FmuSystem):
                 while pending < len(grid) and grid[pending] < reached:
                     record_time = grid[pending]
                     self._point(record_time, state(record_time))
-                    rows.append([record_time] + self._record(record_time))
+                    self._record(record_time)
                     pending += 1
                 self._point(reached, x)
                 event = self._completed_step(reached) or bool(crossed.size)

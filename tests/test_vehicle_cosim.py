@@ -176,7 +176,7 @@ def test_the_master_reads_each_instance_once_and_sets_each_target_once_per_level
     """
     with Master(built_fmus["TrackedVehicle"]) as master:
         reads = [reader.instance.name for level in master._levels for reader in level.readers]
-        sets = [(k, setter.target.name) for k, level in enumerate(master._levels) for _, setter in level.setters]
+        sets = [(k, setter.target.name) for k, level in enumerate(master._levels) for setter in level.setters]
         assert sorted(reads) == sorted(master.instances)  # every instance read once per step ...
         # ... and that read is its record, but the chassis's (a_x, a_y depend on the forces set after it)
         assert [reader.instance.name for reader in master._recorded_late] == ["chassis"]

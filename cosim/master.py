@@ -61,7 +61,7 @@ from fmpy.fmi2 import fmi2Boolean, fmi2Component, fmi2Integer, fmi2Real, fmi2Sta
 from .host import FmuFile, FmuInstance, declared_feedthrough
 from .names import split_name
 from .results import Result, match_outputs
-from .schedule import Read, Schedule, communication_steps, make_schedule, record_every
+from .schedule import Read, Schedule, Set, communication_steps, make_schedule, record_every
 from .ssp import read_system
 
 
@@ -251,6 +251,29 @@ class _Level:
         self.sets = [setter.call for setter in setters]
 
 
+def _joined_sets(schedule: Schedule) -> list[list[list[tuple[Set, int]]]]:
+    """The sets of each level of ``schedule``, a set of a target joined to its next set in a later level
+    when no level between them (nor that level) reads the target: one fmi2SetReal instead of two.
+
+    Per level, per fmi2SetReal, the schedule's sets it makes, each with the level whose reads feed it,
+    in the schedule's order (the earlier levels' first).  Nothing reads the target between its two sets,
+    so the values it holds at its next read or step are the same.
+    """
+    levels = schedule.levels
+    joined: list[list[list[tuple[Set, int]]]] = [[] for _ in levels]
+    pending: dict[str, list[tuple[Set, int]]] = {}  # target -> sets of earlier levels waiting for its next one
+    for k, level in enumerate(levels):
+        for read in level.reads:
+            if read.instance in pending:  # the target is read before its next set: the waiting sets are made
+                waiting = pending.pop(read.instance)
+                joined[waiting[-1][1]].append(waiting)
+        for wiring in level.sets:
+            pending[wiring.target] = pending.get(wiring.target, []) + [(wiring, k)]
+    for waiting in pending.values():
+        joined[waiting[-1][1]].append(waiting)
+    return joined
+
+
 class FmuSystem:
     """The FMU instances of the SSP system at ``ssp_path`` and the exchange of its schedule.
 
@@ -353,14 +376,14 @@ class FmuSystem:
             offset += len(made.names)
             return made
         self._recorders = {name: reader(records[name]) for name in self.instances}
+        readers = [{read.instance: self._recorders[read.instance] if read.records else reader(read)
+                    for read in level.reads} for level in schedule.levels]
         levels = []
-        for level in schedule.levels:
-            readers = {read.instance: self._recorders[read.instance] if read.records else reader(read)
-                       for read in level.reads}
+        for k, sets in enumerate(_joined_sets(schedule)):
             places, gathered = [], []  # per set: (its values' array, offset in it); the positions gathered
-            for wiring in level.sets:
-                positions = [readers[source].offset + readers[source].names.index(output)
-                             for source, output in wiring.sources]
+            for parts in sets:
+                positions = [readers[m][source].offset + readers[m][source].names.index(output)
+                             for wiring, m in parts for source, output in wiring.sources]
                 if positions == list(range(positions[0], positions[0] + len(positions))):
                     places.append((self._buffer, positions[0]))
                 else:
@@ -368,14 +391,16 @@ class FmuSystem:
                     gathered += positions
             into = (fmi2Real * len(gathered))()
             setters = []
-            for wiring, (array, at) in zip(level.sets, places):
-                wires = [f"{source}.{output} -> {wiring.target}.{name}"
+            for parts, (array, at) in zip(sets, places):
+                target = parts[0][0].target
+                inputs = [name for wiring, _ in parts for name in wiring.inputs]
+                wires = [f"{source}.{output} -> {target}.{name}" for wiring, _ in parts
                          for (source, output), name in zip(wiring.sources, wiring.inputs)]
-                values = (fmi2Real * len(wiring.inputs)).from_buffer(into if array is None else array, REAL_SIZE * at)
-                setters.append(_Setter(self.instances[wiring.target], wiring.inputs, wires, values))
+                values = (fmi2Real * len(inputs)).from_buffer(into if array is None else array, REAL_SIZE * at)
+                setters.append(_Setter(self.instances[target], inputs, wires, values))
             gather = functools.partial(self._buffer_array.take, np.array(gathered, dtype=np.intp), None,
                                        np.frombuffer(into, dtype=float), "clip") if gathered else None
-            levels.append(_Level(list(readers.values()), setters, gather))
+            levels.append(_Level(list(readers[k].values()), setters, gather))
         return levels, [self._recorders[read.instance] for read in schedule.recorded_after]
 
     # ---- the exchange -----------------------------------------------------------

@@ -168,11 +168,13 @@ def test_runs_on_reset_instances_equal_fresh_runs(ssp):
     assert np.array_equal(reused[1].rows, fresh[1].rows)
 
 
-def test_the_master_reads_each_instance_once_and_sets_each_target_once_per_level(built_fmus):
-    """19 FMI calls per step for the vehicle: 4 reads (+2 of Integers), 8 sets, 4 doSteps, the chassis's record.
+def test_the_master_reads_each_instance_once_and_sets_each_target_once_between_its_reads(built_fmus):
+    """17 FMI calls per step for the vehicle: 4 reads (+2 of Integers), 6 sets, 4 doSteps, the chassis's record.
 
-    The sets: the tracks (level 0), the chassis, the transmission and each track with the two sprocket
-    speeds (its own connected back, the other track's; level 1), the tracks with the drive torques (level 2).
+    The schedule sets the tracks (level 0), the chassis, the transmission and each track with the two
+    sprocket speeds (its own connected back, the other track's; level 1), the tracks with the drive
+    torques (level 2); nothing reads a track between its sets of levels 1 and 2, so the master makes
+    them one fmi2SetReal of level 2, with the values of both levels' reads.
     """
     with Master(built_fmus["TrackedVehicle"]) as master:
         reads = [reader.instance.name for level in master._levels for reader in level.readers]
@@ -180,4 +182,9 @@ def test_the_master_reads_each_instance_once_and_sets_each_target_once_per_level
         assert sorted(reads) == sorted(master.instances)  # every instance read once per step ...
         # ... and that read is its record, but the chassis's (a_x, a_y depend on the forces set after it)
         assert [reader.instance.name for reader in master._recorded_late] == ["chassis"]
-        assert len(sets) == len(set(sets)) == 8  # one set per target and level
+        assert sorted(sets) == [(0, "track_left"), (0, "track_right"), (1, "chassis"), (1, "transmission"),
+                                (2, "track_left"), (2, "track_right")]
+        joined = {setter.target.name: setter.wires for setter in master._levels[2].setters}
+        assert joined["track_left"][:2] == ["track_left.omega_drive -> track_left.omega_drive_now",
+                                            "track_right.omega_drive -> track_left.omega_other_now"]
+        assert joined["track_left"][2] == "transmission.tau_drive_left -> track_left.tau_drive"

@@ -30,7 +30,9 @@ since shared machines are noisy):
   the ratio of the FMU system to it;
 - the brake-steer family (five runs of 10 s, on one set of instances reset
   between runs) at the largest step whose yaw rate at 10 s stays within 1 %
-  of the 1e-4 s run, its wall time and that step;
+  of the 1e-4 s run ("the 1 % step"): its wall time, set-up included, and
+  its ratio to the floor's same five runs at that step, measured taking turns
+  with them;
 - libcosim and ecos running the same SSP file at the same step
   (:mod:`cosim.third_party`), and their ratio to the project's master;
   libcosim on the hollow vehicle too, the ratio the exchange alone allows;
@@ -222,24 +224,54 @@ def force_law_time(n: int, repeats: int = 7, calls: int = 2000) -> float:
                         repeats) / calls
 
 
-def family_step(ssp: Path, quick: bool) -> tuple[float, float, float, list[tuple[float, float]]]:
-    """The largest step keeping the yaw rate at 10 s within 1 % of the 1e-4 s run, and the family's wall time."""
+FAMILY_K_B = (1.2, 1.5, 2.0, 3.0, 5.0)
+"""The brake-steer family's brake ratios: one 10 s run each."""
+FAMILY_STOP = 10.0
+"""The simulated time of each run of the family, s."""
+
+
+def family_step(ssp: Path, quick: bool) -> tuple[float, list[tuple[float, float]]]:
+    """The largest step keeping the yaw rate at 10 s within 1 % of the 1e-4 s run (1e-3 s if ``quick``),
+    and the relative error of each step tried, largest first."""
     scenario = load("brake-steer")
-    stop = 10.0
-    reference = run_scenario(scenario, ssp, step=1e-3 if quick else 1e-4, stop_time=stop).column("chassis.r")[-1]
+    reference = run_scenario(scenario, ssp, step=1e-3 if quick else 1e-4, stop_time=FAMILY_STOP
+                             ).column("chassis.r")[-1]
     candidates = []
-    chosen = None
     for step in (0.1, 0.05, 0.02, 0.01, 0.005):
-        r = run_scenario(scenario, ssp, step=step, stop_time=stop).column("chassis.r")[-1]
-        error = abs(r / reference - 1.0)
-        candidates.append((step, error))
-        if error < 0.01:
-            chosen = step
-            break
-    started = time.perf_counter()
-    run_scenarios([replace(scenario, brake_steer={"k_b": k_b}) for k_b in (1.2, 1.5, 2.0, 3.0, 5.0)], ssp,
-                  step=chosen, stop_time=stop)
-    return chosen, time.perf_counter() - started, reference, candidates
+        r = run_scenario(scenario, ssp, step=step, stop_time=FAMILY_STOP).column("chassis.r")[-1]
+        candidates.append((step, abs(r / reference - 1.0)))
+        if candidates[-1][1] < 0.01:
+            return step, candidates
+    raise RuntimeError(f"no step within 1 % of the reference: {candidates}")
+
+
+def family_runs(ssp: Path, floor_ssp: Path, step: float) -> dict:
+    """The brake-steer family at ``step`` (:data:`FAMILY_K_B`, 10 s each, on one set of instances reset
+    between runs), and the same runs of the FMI floor (the ring of trivial FMUs), each from the SSP file."""
+    scenario = load("brake-steer")
+
+    def family():
+        run_scenarios([replace(scenario, brake_steer={"k_b": k_b}) for k_b in FAMILY_K_B], ssp, step=step,
+                      stop_time=FAMILY_STOP)
+
+    def floor_family():
+        with Master(floor_ssp) as master:
+            for k in range(len(FAMILY_K_B)):
+                if k:
+                    master.reset()
+                master.run(FAMILY_STOP, step)
+    return {"family": family, "floor family": floor_family}
+
+
+def wall_together(runs: dict, repeats: int) -> dict[str, float]:
+    """Median wall seconds of each ``runs[name]()``, the runs taking turns within every repeat."""
+    times: dict = {name: [] for name in runs}
+    for _ in range(repeats):
+        for name, run in runs.items():
+            started = time.perf_counter()
+            run()
+            times[name].append(time.perf_counter() - started)
+    return {name: statistics.median(walls) for name, walls in times.items()}
 
 
 def main(argv=None) -> int:
@@ -266,9 +298,9 @@ def main(argv=None) -> int:
     print(f"benchmark of the co-simulation, {time.strftime('%Y-%m-%d %H:%M')}, medians of {repeats} repeats")
     start, inputs = scenario_setup(scenario, ssp, step)
     with tempfile.TemporaryDirectory(prefix="bench_") as work:
-        hollow_ssp = hollow_system(Path(work))
+        hollow_ssp, floor_ssp = hollow_system(Path(work)), floor_system(Path(work))
         runs = {
-            "floor": _floor_run(floor_system(Path(work)), step),
+            "floor": _floor_run(floor_ssp, step),
             "hollow": _scenario_run(hollow_ssp, scenario, step),
             "libcosim, hollow": lambda steps: run_libcosim(hollow_ssp, start, inputs, steps * step, step, MOTION),
             "system": _scenario_run(ssp, scenario, step),
@@ -278,6 +310,8 @@ def main(argv=None) -> int:
             "ecos": lambda steps: run_ecos(ssp, start, inputs, steps * step, step, MOTION),
         }
         measured = per_step_together(runs, 50, 550 if args.quick else 2050, repeats)
+        chosen, candidates = family_step(ssp, args.quick)
+        family = wall_together(family_runs(ssp, floor_ssp, chosen), repeats)
     floor, hollow, system, in_process = (measured[name] for name in ("floor", "hollow", "system", "in-process"))
     print(f"FMI floor (4 trivial FMUs, 6 in/6 out)    {1e6 * floor:9.1f} us/step")
     print(f"vehicle's FMI exchange, no physics        {1e6 * hollow:9.1f} us/step   {hollow / floor:5.2f} x floor"
@@ -295,10 +329,11 @@ def main(argv=None) -> int:
               f"{measured[name] / system:5.2f} x the vehicle system here")
     print(f"libcosim on the hollow vehicle            {1e6 * measured['libcosim, hollow']:9.1f} us/step   "
           f"{measured['libcosim, hollow'] / hollow:5.2f} x the hollow vehicle here (the ratio without physics)")
-    chosen, wall, reference, candidates = family_step(ssp, args.quick)
     tried = ", ".join(f"{s:g} s: {100 * e:.2f} %" for s, e in candidates)
-    print(f"brake-steer family (5 runs x 10 s)        {wall:9.2f} s wall at step {chosen:g} s "
-          f"(yaw rate at 10 s vs {'1e-3' if args.quick else '1e-4'} s run: {tried})")
+    print(f"brake-steer family at the 1 % step        {family['family']:9.3f} s wall   "
+          f"{family['family'] / family['floor family']:5.2f} x floor   (5 runs x 10 s at {chosen:g} s, set-ups "
+          f"included; the floor's same runs {family['floor family']:.3f} s; yaw rate at 10 s vs "
+          f"{'1e-3' if args.quick else '1e-4'} s run: {tried})")
     wheels = {n: _scenario_run(ssp, replace(scenario, parameters={**scenario.parameters, "track_left.n": n,
                                                                   "track_right.n": n}), step)
               for n in (3, 5, 10, 20)}

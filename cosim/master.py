@@ -56,7 +56,7 @@ from typing import Callable, Sequence
 import numpy as np
 from fmpy import extract
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import fmi2Boolean, fmi2Component, fmi2Integer, fmi2Real, fmi2Status, fmi2ValueReference
+from fmpy.fmi2 import fmi2Component, fmi2Integer, fmi2Real, fmi2Status, fmi2ValueReference
 
 from .host import FmuFile, FmuInstance, declared_feedthrough
 from .names import split_name
@@ -100,12 +100,19 @@ _UNDECLARED = {"fmi2GetReal", "fmi2GetInteger", "fmi2SetReal", "fmi2DoStep"}
 """The FMI functions of the co-simulation step, called without declared argument types.
 
 Their callers pass ctypes objects of the C types, built once (the
-component as ``fmi2Component``, the value references and values as
-arrays, the counts as ``c_size_t``, the times as ``fmi2Real``, which
-fmi2DoStep's caller updates): ctypes passes those as they are, where
-declared ``argtypes`` would convert every argument of every call through
-its type's ``from_param``, called through the interpreter.
+component as a pointer, :func:`_component`; the value references and
+values as arrays, the counts as ``c_size_t``, the times as ``fmi2Real``,
+which fmi2DoStep's caller updates; fmi2DoStep's fmi2Boolean as a Python
+int, which ctypes passes as a C int): ctypes passes those as they are,
+where declared ``argtypes`` would convert every argument of every call
+through its type's ``from_param``, called through the interpreter.
 """
+
+
+def _component(instance: FmuInstance):
+    """The instance's fmi2Component as an argument of the undeclared calls: a ctypes pointer, which ctypes
+    passes as it is (a ``c_void_p`` would have ctypes look its format up in a table at every call)."""
+    return ctypes.cast(instance.slave.component, ctypes.POINTER(ctypes.c_char))
 
 
 def c_function(instance: FmuInstance, name: str):
@@ -179,7 +186,7 @@ class _Setter:
         self.target, self.wires = target, wires
         self.values = (fmi2Real * n)() if values is None else values
         self.call: _Call = (c_function(target, "fmi2SetReal"), (
-            fmi2Component(target.slave.component), (fmi2ValueReference * n)(*target.value_references(inputs, "Real")),
+            _component(target), (fmi2ValueReference * n)(*target.value_references(inputs, "Real")),
             ctypes.c_size_t(n), self.values), (target, "fmi2SetReal", wires))
 
     def set(self, values, time: float) -> None:
@@ -204,7 +211,7 @@ class _Reader:
         self.names = self.real_names + self.integer_names
         nr, ni = len(self.real_names), len(self.integer_names)
         integers = (fmi2Integer * ni)()
-        component = fmi2Component(instance.slave.component)
+        component = _component(instance)
         self.calls: list[_Call] = [
             (c_function(instance, function), (
                 component, (fmi2ValueReference * len(names))(*instance.value_references(names, kind)),
@@ -508,7 +515,7 @@ class Master(FmuSystem):
                 guarded_call(instance, "initialisation", [], time, lambda i=instance: i.initialize(start_time))
             now = fmi2Real()  # the time of every fmi2DoStep, set once per step
             stepping = [(c_function(instance, "fmi2DoStep"),
-                         (fmi2Component(instance.slave.component), now, fmi2Real(step), fmi2Boolean(1)),
+                         (_component(instance), now, fmi2Real(step), 1),
                          (instance, "fmi2DoStep", ())) for instance in self.instances.values()]
             for k in range(steps):
                 time = start_time + k * step

@@ -20,7 +20,9 @@ cosim_bench.instructions --child ...`` under ``valgrind --tool=callgrind``):
   and 11000 evaluations, the difference / 10000.
 
 The processes run with ``PYTHONHASHSEED=0`` (the same hashes, so the same
-dictionary layouts, in every count).  valgrind is Debian's package
+dictionary layouts, in every count) and ``OPENBLAS_NUM_THREADS=1`` (numpy's
+OpenBLAS threads would wait spinning, which callgrind counts and the
+machine's load moves by several thousand instructions a step).  valgrind is Debian's package
 ``valgrind``: when it is missing, :func:`find_valgrind` installs it with
 apt-get if run as root, and otherwise says that it is missing.
 """
@@ -91,7 +93,7 @@ def child_command(arguments: list[str]) -> list[str]:
 
 def count(valgrind: str, arguments: list[str], out_file: Path, extra_options: tuple[str, ...] = ()) -> int:
     """Instructions of one process ``child_command(arguments)`` under callgrind (its output in ``out_file``)."""
-    environment = {**os.environ, "PYTHONHASHSEED": "0"}
+    environment = {**os.environ, "PYTHONHASHSEED": "0", "OPENBLAS_NUM_THREADS": "1"}
     command = [valgrind, "--tool=callgrind", f"--callgrind-out-file={out_file}", *extra_options,
                *child_command(arguments)]
     done = subprocess.run(command, env=environment, capture_output=True, text=True)

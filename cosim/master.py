@@ -46,7 +46,6 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
-import functools
 import math
 import shutil
 from collections import defaultdict
@@ -161,16 +160,17 @@ def guarded_call(instance: FmuInstance, call: str, variables, time: float, actio
 
 REAL_SIZE = ctypes.sizeof(fmi2Real)
 
-_Call = tuple[Callable[..., int], tuple, tuple[FmuInstance, str, Sequence[str]]]
-"""One FMI call of the step: (the function, its arguments, (the instance, the call's name, the variables) for
-its error)."""
+_Operation = tuple[Callable[..., object], tuple, "tuple[FmuInstance, str, Sequence[str]] | None"]
+"""One operation of the step: (a function, its arguments, and for an FMI call (the instance, the call's name,
+the variables) for its error; None for a copy of values in the buffer)."""
 
 
-def _call_all(calls: list[_Call], time: float) -> None:
-    """Make the ``calls`` in order; the first that fails raises CosimulationError."""
-    for function, arguments, (instance, name, variables) in calls:
+def _carry_out(operations: list[_Operation], time: float) -> None:
+    """Carry out the ``operations`` in order; the first FMI call that fails raises CosimulationError."""
+    for function, arguments, call in operations:
         status = function(*arguments)
-        if status > FMI2_WARNING:
+        if call is not None and status > FMI2_WARNING:
+            instance, name, variables = call
             raise failed_call(instance, name, variables, time, FMICallException(name, status))
 
 
@@ -185,14 +185,14 @@ class _Setter:
         n = len(inputs)
         self.target, self.wires = target, wires
         self.values = (fmi2Real * n)() if values is None else values
-        self.call: _Call = (c_function(target, "fmi2SetReal"), (
+        self.call: _Operation = (c_function(target, "fmi2SetReal"), (
             _component(target), (fmi2ValueReference * n)(*target.value_references(inputs, "Real")),
             ctypes.c_size_t(n), self.values), (target, "fmi2SetReal", wires))
 
     def set(self, values, time: float) -> None:
         """fmi2SetReal of ``values`` (a sequence, one per input); raises CosimulationError if it fails."""
         self.values[:] = values
-        _call_all([self.call], time)
+        _carry_out([self.call], time)
 
 
 class _Reader:
@@ -200,7 +200,7 @@ class _Reader:
 
     ``names`` are the Real outputs, then the Integers; the read leaves their
     values in that order at ``offset`` in the system's buffer, the Integers as
-    floats (:attr:`conversion` copies them there).
+    floats (the last of :attr:`operations` copies them there).
     """
 
     def __init__(self, instance: FmuInstance, outputs: Sequence[str], buffer, offset: int):
@@ -212,7 +212,7 @@ class _Reader:
         nr, ni = len(self.real_names), len(self.integer_names)
         integers = (fmi2Integer * ni)()
         component = _component(instance)
-        self.calls: list[_Call] = [
+        self.operations: list[_Operation] = [
             (c_function(instance, function), (
                 component, (fmi2ValueReference * len(names))(*instance.value_references(names, kind)),
                 ctypes.c_size_t(len(names)), values), (instance, function, names))
@@ -220,28 +220,17 @@ class _Reader:
                 ("fmi2GetReal", self.real_names, "Real", (fmi2Real * nr).from_buffer(buffer, offset * REAL_SIZE)),
                 ("fmi2GetInteger", self.integer_names, "Integer", integers))
             if names]
-        self.conversion = ((fmi2Real * ni).from_buffer(buffer, (offset + nr) * REAL_SIZE), integers) if ni else None
-        """(the Integers' place in the buffer, the array fmi2GetInteger fills), None without Integers."""
+        """fmi2GetReal, fmi2GetInteger and the copy of the Integers into the buffer, of those the read has."""
+        if ni:
+            self.operations.append(((fmi2Real * ni).from_buffer(buffer, (offset + nr) * REAL_SIZE).__setitem__,
+                                    (slice(None), integers), None))
 
     def columns(self) -> list[str]:
         return [f"{self.instance.name}.{n}" for n in self.names]
 
 
-class _Reads:
-    """The calls of some reads, and the copies of their Integers into the buffer as floats."""
-
-    def __init__(self, readers: list[_Reader]):
-        self.calls = [call for reader in readers for call in reader.calls]
-        self.conversions = [reader.conversion for reader in readers if reader.conversion is not None]
-
-    def read(self, time: float) -> None:
-        _call_all(self.calls, time)
-        for floats, integers in self.conversions:
-            floats[:] = integers
-
-
 class _Level:
-    """The calls of one level of the schedule: its reads, the gathering of the values to set, its sets.
+    """The operations of one level of the schedule: its reads, the gathering of the values to set, its sets.
 
     A setter whose values lie side by side in the system's buffer, in its
     inputs' order, sets them from there; the others' values are gathered by
@@ -249,13 +238,11 @@ class _Level:
     arrays lie.
     """
 
-    def __init__(self, readers: list[_Reader], setters: list[_Setter], gather: Callable[[], object] | None):
+    def __init__(self, readers: list[_Reader], setters: list[_Setter], gather: _Operation | None):
         self.readers = readers
-        self.reads = _Reads(readers)
         self.setters = setters
-        self.gather = gather
-        """``take`` of the values of the setters not set from the buffer; None if there are none."""
-        self.sets = [setter.call for setter in setters]
+        self.operations = [operation for reader in readers for operation in reader.operations] + \
+            ([gather] if gather is not None else []) + [setter.call for setter in setters]
 
 
 def _joined_sets(schedule: Schedule) -> list[list[list[tuple[Set, int]]]]:
@@ -314,6 +301,8 @@ class FmuSystem:
                 for name, instance in self.instances.items()})
             """The order of the exchange (:mod:`cosim.schedule`)."""
             self._levels, self._recorded_late = self._executor(self.schedule)
+            self._operations = [operation for level in self._levels for operation in level.operations]
+            """The exchange's operations, every level's in order."""
         except Exception:
             self.close()
             raise
@@ -405,8 +394,8 @@ class FmuSystem:
                          for (source, output), name in zip(wiring.sources, wiring.inputs)]
                 values = (fmi2Real * len(inputs)).from_buffer(into if array is None else array, REAL_SIZE * at)
                 setters.append(_Setter(self.instances[target], inputs, wires, values))
-            gather = functools.partial(self._buffer_array.take, np.array(gathered, dtype=np.intp), None,
-                                       np.frombuffer(into, dtype=float), "clip") if gathered else None
+            gather = (self._buffer_array.take, (np.array(gathered, dtype=np.intp), None,
+                                                np.frombuffer(into, dtype=float), "clip"), None) if gathered else None
             levels.append(_Level(list(readers[k].values()), setters, gather))
         return levels, [self._recorders[read.instance] for read in schedule.recorded_after]
 
@@ -418,37 +407,34 @@ class FmuSystem:
             if values != self._inputs_set[k]:
                 setter.set(values, time)
                 self._inputs_set[k] = values
-        for level in self._levels:
-            level.reads.read(time)
-            if level.gather is not None:
-                level.gather()
-            _call_all(level.sets, time)
+        _carry_out(self._operations, time)
 
     def _select(self, outputs: Sequence[str] | None, keep: Sequence[str] = ()) -> None:
         """Record the outputs ``outputs`` select (:func:`match_outputs`; None: all) and those of ``keep``
-        the system has, from now on: the columns, the reads after the exchange, the row's place in the
-        buffer (or the ``take`` of its values from there), and an empty record."""
+        the system has, from now on: the columns, the operations of a record (the reads after the
+        exchange, the ``take`` of the row's values from the buffer unless they lie there as a row), the
+        row, and an empty record."""
         chosen = set(self.outputs if outputs is None else match_outputs(self.outputs, outputs))
         chosen |= set(keep) & set(self.outputs)
         positions = [0] + [recorder.offset + k for recorder in self._recorders.values()
                            for k, column in enumerate(recorder.columns()) if column in chosen]
-        self._late_reads = _Reads([r for r in self._recorded_late if chosen & set(r.columns())])
+        self._recording = [operation for r in self._recorded_late if chosen & set(r.columns())
+                           for operation in r.operations]
         self.columns = ["time"] + [c for r in self._recorders.values() for c in r.columns() if c in chosen]
         if positions == list(range(len(positions))):
-            self._pick, self._row = None, memoryview(self._buffer)[:len(positions)]
+            self._row = memoryview(self._buffer)[:len(positions)]
         else:
             row = np.empty(len(positions))
-            self._pick, self._row = functools.partial(self._buffer_array.take, np.array(positions, dtype=np.intp),
-                                                      None, row, "clip"), memoryview(row)
+            self._recording.append((self._buffer_array.take, (np.array(positions, dtype=np.intp), None, row, "clip"),
+                                    None))
+            self._row = memoryview(row)
         self._rows = bytearray()
 
     def _record(self, time: float) -> None:
         """Record the chosen outputs of the communication point just exchanged at ``time`` (reading the
         instances not read in it)."""
-        self._late_reads.read(time)
         self._buffer[0] = time
-        if self._pick is not None:
-            self._pick()
+        _carry_out(self._recording, time)
         self._rows += self._row
 
     def _result(self) -> Result:
@@ -523,7 +509,7 @@ class Master(FmuSystem):
                 if k % every == 0:
                     record(time)
                 now.value = time
-                _call_all(stepping, time)
+                _carry_out(stepping, time)
                 if progress is not None:
                     progress((k + 1) / steps)
             time = start_time + steps * step

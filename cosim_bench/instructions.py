@@ -312,7 +312,7 @@ def _is_physics(ob: str) -> bool:
 PARTS = (
     ("master", "the master's Python (cosim/master.py, the record) and the interpreter and numpy under it, "
                "outside ctypes"),
-    ("ctypes", "ctypes and libffi around the FMI calls, the arrays' slices"),
+    ("ctypes", "ctypes and libffi around the FMI calls, the copies of the Integer outputs into the buffer"),
     ("shim", "the FMU binaries (binaries/linux64/*.so): state checks, Python lists of the values, results"),
     ("FmuSlave", "the slaves' Python methods the shim calls, less the physics, in the hollow FMUs "
                  "(the vehicle's variables, no physics)"),

@@ -78,14 +78,13 @@ from typing import Callable, Iterable, Sequence
 import numpy as np
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import fmi2True
-from scipy.integrate import BDF, Radau
 
 from .host import FmuInstance
 from .master import FMI2_WARNING, CosimulationError, FmuSystem, c_function, failed_call, guarded_call
 from .results import Result
 from .schedule import Schedule, communication_steps, record_every
 
-SOLVERS = {"BDF": BDF, "Radau": Radau}
+SOLVERS = ("BDF", "Radau")
 """The stiff solvers of scipy a run may take, by name."""
 DEFAULT_RTOL = 1e-4
 """The solver's relative tolerance unless one is given."""
@@ -545,7 +544,10 @@ class ModelExchange(FmuSystem):
         record time and whether a state event (or a step event) ends the
         interval there.
         """
-        solver = SOLVERS[self.method](self._rhs, time, x, end, rtol=self.rtol, atol=self._atol, jac=self.jacobian)
+        from scipy import integrate  # here, not at import: a Co-Simulation run never loads scipy.integrate
+
+        solver = getattr(integrate, self.method)(self._rhs, time, x, end, rtol=self.rtol, atol=self._atol,
+                                                 jac=self.jacobian)
         z_start = self.event_indicators(time, x)
         span = grid[-1] - start_time
         try:

@@ -21,7 +21,10 @@ Steps, the same for every FMU of the project:
 4. let pythonfmu's ``FmuBuilder`` check the entry (with the plain names, in
    this process) and package the binaries, then replace everything it put in
    ``resources/`` (the plain packages, its own copy of pythonfmu) by the
-   staged folder, and its model description by the complete one of
+   staged folder (with the bytecode of its Python sources for this build's
+   CPython, so that an instance need not compile them in every process that
+   extracts the FMU: :func:`_compile_bytecode`), and its model description by
+   the complete one of
    :mod:`fmu_build.model_description`, and add the FMU's own
    ``documentation/index.html`` (:mod:`fmu_build.documentation`);
 5. install the FMI shim (:mod:`fmu_build.shim`) as the Linux binary, which maps
@@ -35,7 +38,9 @@ identical sources may, and then run identical code.
 
 from __future__ import annotations
 
+import compileall
 import importlib
+import py_compile
 import shutil
 import tempfile
 import zipfile
@@ -182,6 +187,22 @@ def _stage(plan: BundlePlan, resources: Path) -> None:
         groups.setdefault(plan.renames[module.partition(".")[0]], []).append(plan.resource(module))
     if groups:
         compile_staged(resources, groups)
+    _compile_bytecode(resources)
+
+
+def _compile_bytecode(resources: Path) -> None:
+    """Write ``__pycache__`` bytecode of every staged source for this build's CPython.
+
+    Checked-hash pycs (PEP 552): valid wherever the FMU is extracted (no
+    modification time in them), and the interpreter still compares each
+    with its source's hash, so a changed source is compiled afresh.  Another
+    CPython finds no pyc of its own tag and compiles the sources as before.
+    """
+    for stale in resources.rglob("__pycache__"):
+        shutil.rmtree(stale)
+    if not compileall.compile_dir(resources, quiet=2, workers=1,
+                                  invalidation_mode=py_compile.PycInvalidationMode.CHECKED_HASH):
+        raise RuntimeError(f"compiling the FMU's Python sources in {resources} to bytecode failed")
 
 
 def _write_fmu(built: Path, resources: Path, entry_name: str, xml: bytes, index: str, target: Path) -> None:
@@ -192,7 +213,7 @@ def _write_fmu(built: Path, resources: Path, entry_name: str, xml: bytes, index:
             if not item.filename.startswith(("resources/", "documentation/")) and item.filename != "modelDescription.xml":
                 zout.writestr(item, zin.read(item.filename))
         for path in sorted(resources.rglob("*")):
-            if path.is_file() and path.parent.name != "__pycache__":
+            if path.is_file():
                 zout.write(path, f"resources/{path.relative_to(resources).as_posix()}")
         zout.writestr("resources/slavemodule.txt", entry_name)
         zout.writestr("modelDescription.xml", xml)

@@ -3,14 +3,17 @@
 :func:`fmu_build.packaging.plan_bundle` computes, from the shell's imports,
 which modules an FMU bundles and their private names; these tests read every
 built FMU's zip against that plan, check that no build-time module and no
-plainly named package travels, and that the import rewriting keeps each
-import form's meaning and refuses those it cannot follow.
+plainly named package travels, that each source comes with its bytecode for
+the build's CPython (checked against the source's hash, so that no process
+compiles it again), and that the import rewriting keeps each import form's
+meaning and refuses those it cannot follow.
 """
 
 from __future__ import annotations
 
 import ast
 import importlib.machinery
+import importlib.util
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
@@ -38,11 +41,18 @@ def test_the_fmu_carries_exactly_its_import_closure(built_fmus, identifier, shel
     plan = plan_bundle(shell, identifier, [ROOT / p for p in packages], build.COMPILED)
     with zipfile.ZipFile(built_fmus[identifier]) as fmu:
         resources = [name.removeprefix("resources/") for name in fmu.namelist() if name.startswith("resources/")]
-    in_packages = {name for name in resources if "/" in name}
-    expected = {plan.resource(module) for module in plan.modules}
+    sources = {plan.resource(module) for module in plan.modules}
+    bytecode = {source: importlib.util.cache_from_source(source) for source in sources | {f"{plan.entry_name}.py"}}
+    in_packages = {name for name in resources if "/" in name and not name.startswith("__pycache__/")}
+    expected = sources | {bytecode[source] for source in sources}
     expected |= {plan.resource(module).removesuffix(".py") + SUFFIX for module in plan.compiled}
     assert in_packages == expected
-    assert f"{plan.entry_name}.py" in resources
+    with zipfile.ZipFile(built_fmus[identifier]) as fmu:
+        for source, pyc in bytecode.items():  # PEP 552: flags 0b11 (checked hash), then the source's hash
+            header = fmu.read(f"resources/{pyc}")[:16]
+            assert header[:4] == importlib.util.MAGIC_NUMBER and int.from_bytes(header[4:8], "little") == 0b11
+            assert header[8:] == importlib.util.source_hash(fmu.read(f"resources/{source}")), source
+    assert f"{plan.entry_name}.py" in resources and bytecode[f"{plan.entry_name}.py"] in resources
     assert {name.split("/")[0] for name in in_packages} <= set(plan.renames.values())
     assert not [name for name in resources if name.split("/")[0].split(".")[0] in PLAIN]
     for module in BUILD_TIME:

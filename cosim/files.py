@@ -108,11 +108,16 @@ class _Folder:
 class Extraction:
     """A zip file extracted for the process: its files are under :attr:`folder`.  Use as a context manager."""
 
-    def __init__(self, held: _Folder):
+    def __init__(self, key: tuple, held: _Folder):
+        self._key = key
         self._held: _Folder | None = held
         held.users += 1
         self.folder = held.folder
         """The extracted files (shared with every other holder: read them, do not change them)."""
+
+    def read(self, reader: Callable[[str], T]) -> T:
+        """:func:`read_once` of the extracted file, with the key :func:`extract` found (no second look at it)."""
+        return _read(self._key, reader)
 
     def close(self) -> None:
         """Hand the extraction back (the process keeps it for the next :func:`extract` of the file)."""
@@ -147,7 +152,7 @@ def extract(path) -> Extraction:
             raise
         held = _cache.extractions[key] = _Folder(folder)
     _cache.extractions.move_to_end(key)
-    return Extraction(held)
+    return Extraction(key, held)
 
 
 def read_once(path, reader: Callable[[str], T]) -> T:
@@ -156,11 +161,16 @@ def read_once(path, reader: Callable[[str], T]) -> T:
     The result is shared by every caller: readers whose results nobody
     changes only (fmpy's model description, the SSP system structure).
     """
-    key = (file_key(path), reader)
+    return _read(file_key(path), reader)
+
+
+def _read(file: tuple, reader: Callable[[str], T]) -> T:
+    """``reader`` of the file whose :func:`file_key` is ``file``, read once."""
+    key = (file, reader)
     if key in _cache.readings:
         _cache.readings.move_to_end(key)
         return _cache.readings[key]  # type: ignore[return-value]
-    found = reader(key[0][0])
+    found = reader(file[0])
     _cache.readings[key] = found
     while len(_cache.readings) > READINGS:
         _cache.readings.popitem(last=False)

@@ -26,7 +26,7 @@ from fmpy.fmi2 import (FMU2Model, FMU2Slave, calloc, fmi2CallbackAllocateMemoryT
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, free)
 from fmpy.logging import addLoggerProxy
 
-from .files import extract, read_once
+from .files import extract
 
 __all__ = ["FmuFile", "FmuInstance", "FMICallException", "declared_feedthrough"]
 
@@ -69,9 +69,13 @@ class FmuFile:
 
     def __init__(self, path):
         self.path = Path(path)
-        self.model_description = read_once(self.path, read_model_description)
-        self.variables = {v.name: v for v in self.model_description.modelVariables}
         self._extraction = extract(self.path)
+        try:
+            self.model_description = self._extraction.read(read_model_description)
+        except BaseException:
+            self._extraction.close()
+            raise
+        self.variables = {v.name: v for v in self.model_description.modelVariables}
         self.unzip_dir = self._extraction.folder
 
     def instantiate(self, instance_name: str, start_values: dict | None = None,

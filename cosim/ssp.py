@@ -15,8 +15,6 @@ from __future__ import annotations
 import zipfile
 from pathlib import Path
 from typing import NamedTuple
-from xml.dom import minidom
-from xml.etree.ElementTree import Element, SubElement, register_namespace, tostring
 
 from fmpy import read_model_description
 from fmpy.ssp.ssd import read_ssd
@@ -26,8 +24,6 @@ from .system import Connection, System
 
 SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
-register_namespace("ssd", SSD)
-register_namespace("ssc", SSC)
 
 DEFAULT_STOP_TIME = 10.0
 _BASE_UNITS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
@@ -47,6 +43,12 @@ def write_ssp(path: Path, fmu_paths: dict[str, Path], name: str, system: System)
     ``fmu_paths`` maps the model identifiers of the system's instances to the
     built FMU files.
     """
+    # the XML writers are imported here: a process that only reads packages (every run) never needs them
+    from xml.dom import minidom
+    from xml.etree.ElementTree import Element, SubElement, register_namespace, tostring
+
+    register_namespace("ssd", SSD)
+    register_namespace("ssc", SSC)
     instances, wiring = system
     root = Element(_ssd("SystemStructureDescription"), {"version": "1.0", "name": name})
     system = SubElement(root, _ssd("System"), {"name": name})

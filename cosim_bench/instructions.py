@@ -21,7 +21,11 @@ cosim_bench.instructions --child ...`` under ``valgrind --tool=callgrind``):
   turning, sliding track, the arguments of the benchmark's wall time): 1000
   and 11000 evaluations, the difference / 10000.
 
-The processes run with ``PYTHONHASHSEED=0`` (the same hashes, so the same
+Before counting, the project's bytecode caches are written
+(:func:`compile_bytecode`), as an installed package has them: where
+``PYTHONDONTWRITEBYTECODE`` is set, every counted process would otherwise
+compile the project's sources again (about 0.2 G instructions), which is the
+cost of the environment, not of the tool.  The processes run with ``PYTHONHASHSEED=0`` (the same hashes, so the same
 dictionary layouts, in every count) and ``OPENBLAS_NUM_THREADS=1`` (numpy's
 OpenBLAS threads would wait spinning, which callgrind counts and the
 machine's load moves by several thousand instructions a step).  valgrind is Debian's package
@@ -51,6 +55,21 @@ FORCE_LAW_N = 5
 """Road wheels of the counted force law."""
 FORCE_LAW_ARGS = (4.0, 0.1, 0.3, 58860.0, 5886.0, 3.9)
 """The arguments of every counted Track.respond (the benchmark's wall time uses the same)."""
+
+
+PACKAGES = ("fmu_kit", "fmu_build", "track_fmu", "vehicle_fmus", "cosim", "track_cosim", "cosim_bench")
+"""The project's packages, whose bytecode the counted processes find compiled."""
+
+
+def compile_bytecode() -> None:
+    """Write the bytecode caches of the project's packages (``__pycache__``, as Python writes them at import)."""
+    import compileall
+    import importlib.util
+
+    for name in PACKAGES:
+        spec = importlib.util.find_spec(name)
+        for folder in (spec.submodule_search_locations or ()) if spec else ():
+            compileall.compile_dir(folder, quiet=2)
 
 
 def find_valgrind(say=lambda line: print(line, file=sys.stderr)) -> tuple[str | None, str]:
@@ -133,6 +152,7 @@ class Counts:
 def measure(valgrind: str, ssp: Path, work: Path, jobs: int | None = None) -> Counts:
     """The five counted processes, ``jobs`` at a time (default: the CPUs; counts do not depend on it)."""
     ssp = Path(ssp).resolve()
+    compile_bytecode()
     processes = {
         "one_run": ["vehicle", str(ssp), str(SHORT), "1"],
         "long_run": ["vehicle", str(ssp), str(LONG), "1"],

@@ -13,6 +13,7 @@ from scipy.optimize import root
 
 from track_fmu.track import Track, TrackParameters
 from track_cosim import cli
+from track_cosim.balance import Balance
 from vehicle_fmus.chassis import Chassis, ChassisParameters, ChassisState
 from vehicle_fmus.cletrac import CletracParameters, generalized_forces, stationary_torques
 from track_cosim.scenario import load, run_scenario
@@ -43,6 +44,26 @@ def test_the_turn_balances_forces_and_moments():
     # spin poles from the track velocities (eqs. 3.5-3.6)
     v_y = turn.lateral_speed  # x_t = 0
     assert left.e_x == pytest.approx(-v_y / turn.yaw_rate, rel=1e-9)
+
+
+def test_the_compiled_balance_is_the_chassis_and_track_equations():
+    """The residuals of track_cosim.balance, recomputed here from the chassis's track inputs and the force law."""
+    chassis, track = Chassis(ChassisParameters(x_t=0.3)), Track(TrackParameters())
+    p = chassis.parameters
+    speed, r, v, belts, q = 4.0, 0.3, -0.05, (3.6, 4.4), (-0.002, 0.004, 0.001)
+    residuals, left, right = Balance(chassis, track).residuals(speed, r, v, *belts, *q)
+    state = ChassisState(0.0, 0.0, 0.0, speed, v, r, *q, 0.0, 0.0, 0.0, 0.0, 0.0)
+    tracks = [track.respond(*inputs, belt) for inputs, belt in zip(chassis.track_inputs(state), belts)]
+    assert (left, right) == tuple(tracks)
+    sum_L, sum_T = tracks[0].F_L + tracks[1].F_L, tracks[0].F_T + tracks[1].F_T
+    weight = p.m * p.g
+    load = (0.0, p.h * sum_T, -p.h * sum_L)
+    expected = [(sum_L + p.m * v * r) / weight, (sum_T - p.m * speed * r) / weight,
+                sum(t.M_z + p.x_t * t.F_T - y * t.F_L for t, y in zip(tracks, chassis.track_y))
+                / (weight * track.parameters.L),
+                *((sum(chassis.stiffness[i][j] * q[j] for j in range(3)) - load[i]) / weight for i in range(3))]
+    assert residuals == pytest.approx(expected, rel=1e-12, abs=1e-15)
+    assert residuals != pytest.approx([0.0] * 6, abs=1e-3)  # a state off the balance: the residuals say so
 
 
 def test_radius_entry_and_ratio_entry_agree():

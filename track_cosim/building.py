@@ -56,8 +56,11 @@ COMPILED_SOURCES = {
     "track_fmu": ["track_fmu/load_distribution.py", "track_fmu/friction.py", "track_fmu/track.py",
                   "track_fmu/drive.py"],
     "vehicle_fmus": ["vehicle_fmus/chassis.py", "vehicle_fmus/cletrac.py", "vehicle_fmus/driver.py"],
+    # the stationary solver's balance, on both packages' physics: in the installed package only
+    "track_cosim": ["track_cosim/balance.py"],
 }
-"""The physics modules mypyc compiles, by group: in the installed package (``setup.py``) and in every FMU."""
+"""The modules mypyc compiles, by group: in the installed package (``setup.py``) and in every FMU that
+bundles them (the physics)."""
 
 COMPILED = tuple(path.removesuffix(".py").replace("/", ".") for paths in COMPILED_SOURCES.values()
                  for path in paths)

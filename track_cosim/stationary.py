@@ -52,8 +52,9 @@ from scipy.optimize import brentq, minimize_scalar, root
 
 from track_fmu.track import Track, TrackParameters, TrackResponse
 
-from vehicle_fmus.chassis import Chassis, ChassisParameters, ChassisState
+from vehicle_fmus.chassis import Chassis, ChassisParameters
 from vehicle_fmus.cletrac import CletracParameters, StationaryTorques, stationary_torques
+from .balance import Balance, CurveEquations
 from .metrics import cg_path_radius
 
 
@@ -108,52 +109,44 @@ class SteadyTurn:
         return math.atan2(self.lateral_speed, self.speed)
 
 
-def _balance(speed, r, v, belts, q, chassis: Chassis, track: Track):
-    """Residuals of the stationary balance (scaled to order one) and the track responses.
+def _balance(speed, r, v, belts, q, vehicle: Balance):
+    """Residuals of the stationary balance (scaled to order one) and the (left, right) track responses.
 
-    The first three are the planar equations of motion (chassis.py) divided by
-    the weight: ``m du/dt``, ``m dv/dt`` and ``I_z dr/dt / L``; zero in a
-    stationary turn.  :func:`stability` differentiates the same residuals.
+    :meth:`track_cosim.balance.Balance.residuals` (compiled): the planar
+    equations of motion (chassis.py) divided by the weight, ``m du/dt``,
+    ``m dv/dt`` and ``I_z dr/dt / L``, zero in a stationary turn, and the
+    static deflection of the suspension.  :func:`stability` differentiates
+    the same residuals.
     """
-    p = chassis.parameters
-    state = ChassisState(0.0, 0.0, 0.0, speed, v, r, *q, 0.0, 0.0, 0.0, 0.0, 0.0)
-    responses = tuple(track.respond(*inputs, belt) for inputs, belt in zip(chassis.track_inputs(state), belts))
-    sum_L = _ordered_sum(t.F_L for t in responses)
-    sum_T = _ordered_sum(t.F_T for t in responses)
-    yaw = _ordered_sum(t.M_z + p.x_t * t.F_T - y * t.F_L for t, y in zip(responses, chassis.track_y))
-    load = (0.0, p.h * sum_T, -p.h * sum_L)
-    weight = p.m * p.g
-    deflection = [_ordered_sum(chassis.stiffness[i][j] * q[j] for j in range(3)) - load[i] for i in range(3)]
-    residuals = [(sum_L + p.m * v * r) / weight, (sum_T - p.m * speed * r) / weight,
-                 yaw / (weight * track.parameters.L)] + [d / weight for d in deflection]
-    return residuals, responses
+    residuals, left, right = vehicle.residuals(speed, r, v, belts[0], belts[1], q[0], q[1], q[2])
+    return residuals, (left, right)
 
 
 _RESIDUAL = 1e-9
 """Largest scaled balance residual (force / weight) accepted as a solution."""
 
 
-def _turn(speed, r, v, belts, q, chassis, track, branch="", index=0) -> SteadyTurn:
-    responses = _balance(speed, r, v, belts, q, chassis, track)[1]
-    sprocket_radius = 0.5 * track.parameters.D_drive
+def _turn(speed, r, v, belts, q, vehicle: Balance, branch="", index=0) -> SteadyTurn:
+    responses = _balance(speed, r, v, belts, q, vehicle)[1]
+    sprocket_radius = 0.5 * vehicle.track.parameters.D_drive
     return SteadyTurn(speed, r, v, cg_path_radius(speed, v, r), tuple(belts), responses,
                       tuple(t.F_L * sprocket_radius for t in responses), speed * r, tuple(q), branch, index)
 
 
-def _solve(speed, unpack, guess, chassis, track, what: str) -> SteadyTurn:
+def _solve(speed, unpack, guess, vehicle: Balance, what: str) -> SteadyTurn:
     """Solve the balance for the unknowns ``z``; ``unpack(z)`` gives (r, v, belt speeds, deflection)."""
-    solution = root(lambda z: _balance(speed, *unpack(z), chassis, track)[0], guess,
+    solution = root(lambda z: _balance(speed, *unpack(z), vehicle)[0], guess,
                     method="hybr", options={"xtol": 1e-13})
     r, v, belts, q = unpack([float(x) for x in solution.x])
-    residuals = _balance(speed, r, v, belts, q, chassis, track)[0]
+    residuals = _balance(speed, r, v, belts, q, vehicle)[0]
     if not solution.success or max(abs(x) for x in residuals) > _RESIDUAL or not r > 0.0:
         raise NoStationaryTurn(f"no stationary turn at u = {speed!r} m/s with {what}: the balance "
                                f"equations have no solution ({' '.join(solution.message.split())})")
-    return _turn(speed, r, v, belts, q, chassis, track)
+    return _turn(speed, r, v, belts, q, vehicle)
 
 
-def _models(chassis_parameters, track_parameters):
-    return Chassis(chassis_parameters or ChassisParameters()), Track(track_parameters or TrackParameters())
+def _models(chassis_parameters, track_parameters) -> Balance:
+    return Balance(Chassis(chassis_parameters or ChassisParameters()), Track(track_parameters or TrackParameters()))
 
 
 # ---- the curve of stationary turns at one speed -------------------------------------------------
@@ -189,31 +182,26 @@ class _Curve:
     folds in r, in v and in either belt speed alike.
     """
 
-    def __init__(self, speed, chassis, track, max_slip_angle=MAX_SLIP_ANGLE):
+    def __init__(self, speed, vehicle: Balance, max_slip_angle=MAX_SLIP_ANGLE):
         if not (math.isfinite(speed) and speed > 0.0):
             raise ValueError(f"speed = {speed!r} m/s: the stationary turns need a forward speed > 0")
-        self.speed, self.chassis, self.track = speed, chassis, track
-        p = chassis.parameters
-        self.r_max = track.parameters.mu_T * p.g / speed
+        self.speed, self.vehicle = speed, vehicle
+        p = vehicle.chassis.parameters
+        self.r_max = vehicle.track.parameters.mu_T * p.g / speed
         """The largest yaw rate: the tracks' transverse force cannot exceed mu_T m g = m u r."""
         self.max_slip = max_slip_angle
         velocity = max(speed, 0.5 * p.B * self.r_max)
         self.scale = (self.r_max, velocity, velocity, velocity)
 
     def residuals(self, x):
-        return _balance(self.speed, x[0], x[1], (x[2], x[3]), x[4:], self.chassis, self.track)[0]
+        return self.vehicle.residuals(self.speed, *x)[0]
 
     def scaled(self, x):
         return [x[i] / self.scale[i] for i in range(4)]
 
     def correct(self, predicted, tangent):
         """The curve point on the hyperplane through ``predicted`` normal to ``tangent`` (scaled)."""
-        origin = self.scaled(predicted)
-
-        def equations(x):
-            offset = _ordered_sum((a - b) * t for a, b, t in zip(self.scaled(x), origin, tangent))
-            return self.residuals(x) + [offset]
-
+        equations = CurveEquations(self.vehicle, self.speed, self.scale, predicted, tangent)
         solution = root(equations, predicted, method="hybr", options={"xtol": 1e-12})
         x = [float(value) for value in solution.x]
         if not all(math.isfinite(value) for value in x):
@@ -223,7 +211,8 @@ class _Curve:
         return x
 
     def fixed_yaw_rate(self, r, guess):
-        solution = root(lambda z: self.residuals([r] + list(z)), guess, method="hybr", options={"xtol": 1e-13})
+        solution = root(lambda z: self.vehicle.residuals(self.speed, r, *z)[0], guess, method="hybr",
+                        options={"xtol": 1e-13})
         x = [r] + [float(value) for value in solution.x]
         if max(abs(value) for value in self.residuals(x)) > _RESIDUAL:
             raise NoStationaryTurn(f"no nearly straight stationary turn at u = {self.speed!r} m/s")
@@ -235,7 +224,7 @@ class _Curve:
         The step (scaled arclength) grows up to ``max_step`` where the curve is
         straight and shrinks where it turns (more than 0.05 rad between secants).
         """
-        u, half = self.speed, 0.5 * self.chassis.parameters.B
+        u, half = self.speed, 0.5 * self.vehicle.chassis.parameters.B
         r0 = 1e-3 * self.r_max
         first = self.fixed_yaw_rate(r0, [0.0, u - half * r0, u + half * r0, 0.0, 0.0, 0.0])
         second = self.fixed_yaw_rate(2.0 * r0, first[1:])
@@ -367,9 +356,8 @@ def stationary_curve(speed: float, chassis_parameters: ChassisParameters | None 
     is at most ``mu_T m g = m u r``) or the CG's side-slip angle reaches
     ``max_slip_angle``.  U along it is :attr:`CurvePoint.ratio`.
     """
-    chassis, track = _models(chassis_parameters, track_parameters)
     return [CurvePoint(x[0], x[1], (x[2], x[3]), tuple(x[4:]))
-            for x in _Curve(speed, chassis, track, max_slip_angle).points()]
+            for x in _Curve(speed, _models(chassis_parameters, track_parameters), max_slip_angle).points()]
 
 
 def curve_branches(curve: list[CurvePoint]) -> list[str]:
@@ -435,17 +423,17 @@ def _memo_key(values) -> tuple:
 def _steady_turns(speed, ratio, chassis_parameters, track_parameters, max_slip_angle, first_only,
                   types) -> tuple[SteadyTurn, ...]:
     """:func:`steady_turns`, memoised: ``types`` is :func:`_memo_key` of the other arguments."""
-    chassis, track = _models(chassis_parameters, track_parameters)
-    curve = _Curve(speed, chassis, track, max_slip_angle)
+    vehicle = _models(chassis_parameters, track_parameters)
+    curve = _Curve(speed, vehicle, max_slip_angle)
     points, crossings = _scan(curve, ratio, first_only)
     fold = _first_fold(points)
     turns = []
     for position, x in crossings:
         try:
             turn = _solve(speed, lambda z: (z[0], z[1], (z[2], ratio * z[2]), z[3:]), [x[0], x[1], x[2], *x[4:]],
-                          chassis, track, f"belt-speed ratio U = {ratio:.6g}")
+                          vehicle, f"belt-speed ratio U = {ratio:.6g}")
         except NoStationaryTurn:  # the curve point itself, at the ratio to Brent's tolerance
-            turn = _turn(speed, x[0], x[1], (x[2], ratio * x[2]), x[4:], chassis, track)
+            turn = _turn(speed, x[0], x[1], (x[2], ratio * x[2]), x[4:], vehicle)
         if any(abs(turn.yaw_rate - t.yaw_rate) < 1e-9 and abs(turn.lateral_speed - t.lateral_speed) < 1e-9
                for t in turns):
             continue
@@ -462,8 +450,8 @@ def largest_ratio(speed: float, chassis_parameters: ChassisParameters | None = N
     The fold of the turns: at ``critical_speed(ratio)`` it equals ``ratio``.
     Infinite where a turn with the inner belt standing exists (low speeds).
     """
-    chassis, track = _models(chassis_parameters, track_parameters)
-    curve = _Curve(speed, chassis, track, max_slip_angle)
+    vehicle = _models(chassis_parameters, track_parameters)
+    curve = _Curve(speed, vehicle, max_slip_angle)
     points = list(curve.points())
     ratios = [CurvePoint(x[0], x[1], (x[2], x[3]), tuple(x[4:])).ratio for x in points]
     top = max(range(len(points)), key=lambda i: ratios[i])
@@ -562,20 +550,20 @@ def stability(turn: SteadyTurn, chassis_parameters: ChassisParameters | None = N
     differences (steps ``step`` times the velocity scale) and the turn is
     stable when both its eigenvalues have a negative real part.
     """
-    chassis, track = _models(chassis_parameters, track_parameters)
-    p = chassis.parameters
+    vehicle = _models(chassis_parameters, track_parameters)
+    p, track = vehicle.chassis.parameters, vehicle.track
     u, ratio = turn.speed, turn.ratio
     weight = p.m * p.g
     guess = [turn.belt_speeds[0], *turn.deflection]
 
     def accelerations(v, r):
         def held(z):
-            residuals = _balance(u, r, v, (z[0], ratio * z[0]), z[1:], chassis, track)[0]
+            residuals = _balance(u, r, v, (z[0], ratio * z[0]), z[1:], vehicle)[0]
             return [residuals[0]] + residuals[3:]
 
         solution = root(held, guess, method="hybr", options={"xtol": 1e-14})
         z = [float(x) for x in solution.x]
-        residuals = _balance(u, r, v, (z[0], ratio * z[0]), z[1:], chassis, track)[0]
+        residuals = _balance(u, r, v, (z[0], ratio * z[0]), z[1:], vehicle)[0]
         if max(abs(x) for x in [residuals[0]] + residuals[3:]) > 1e-11:
             raise RuntimeError(f"the speed cannot be held at v = {v!r} m/s, r = {r!r} rad/s")
         return residuals[1] * weight / p.m, residuals[2] * weight * track.parameters.L / p.I_z
@@ -630,8 +618,8 @@ def steady_turn_radius(speed: float, radius: float, chassis_parameters: ChassisP
         raise ValueError(f"radius = {radius!r} m: it must be > 0")
     if not (math.isfinite(speed) and speed > 0.0):
         raise ValueError(f"speed = {speed!r} m/s: the speed must be positive")
-    chassis, track = _models(chassis_parameters, track_parameters)
-    p, t = chassis.parameters, track.parameters
+    vehicle = _models(chassis_parameters, track_parameters)
+    p, t = vehicle.chassis.parameters, vehicle.track.parameters
     mu = max(t.mu_L, t.mu_T)
 
     def unpack(z):
@@ -649,11 +637,11 @@ def steady_turn_radius(speed: float, radius: float, chassis_parameters: ChassisP
     if speed ** 2 / radius > mu * p.g:  # the ground's friction cannot hold the circle: no root to look for
         raise no_turn(f"it needs a centripetal acceleration u^2/R = {speed ** 2 / radius:.4g} m/s2, more than the "
                       f"friction can give, max(mu_L, mu_T) g = {mu * p.g:.4g} m/s2")
-    half_tread = 0.5 * chassis.parameters.B
+    half_tread = 0.5 * p.B
     yaw_rate = speed / radius
     guess = [0.0, speed - half_tread * yaw_rate, speed + half_tread * yaw_rate, 0.0, 0.0, 0.0]
     try:
-        return _solve(speed, unpack, guess, chassis, track, f"radius {radius!r} m")
+        return _solve(speed, unpack, guess, vehicle, f"radius {radius!r} m")
     except NoStationaryTurn:
         pass
     curve = stationary_curve(speed, p, t)
@@ -662,7 +650,7 @@ def steady_turn_radius(speed: float, radius: float, chassis_parameters: ChassisP
         raise no_turn("the balance of forces and yaw moment has no solution that tight at this speed (the "
                       "tracks' friction cannot give the centripetal force and hold the yaw moment at once)", curve)
     first = reaching[0]
-    return _solve(speed, unpack, [first.lateral_speed, *first.belt_speeds, *first.deflection], chassis, track,
+    return _solve(speed, unpack, [first.lateral_speed, *first.belt_speeds, *first.deflection], vehicle,
                   f"radius {radius!r} m")
 
 

@@ -13,7 +13,7 @@ from scipy.optimize import root
 
 from track_fmu.track import Track, TrackParameters
 from track_cosim import cli
-from track_cosim.balance import Balance
+from track_cosim.balance import Balance, CurveEquations
 from vehicle_fmus.chassis import Chassis, ChassisParameters, ChassisState
 from vehicle_fmus.cletrac import CletracParameters, generalized_forces, stationary_torques
 from track_cosim.scenario import load, run_scenario
@@ -64,6 +64,18 @@ def test_the_compiled_balance_is_the_chassis_and_track_equations():
                 *((sum(chassis.stiffness[i][j] * q[j] for j in range(3)) - load[i]) / weight for i in range(3))]
     assert residuals == pytest.approx(expected, rel=1e-12, abs=1e-15)
     assert residuals != pytest.approx([0.0] * 6, abs=1e-3)  # a state off the balance: the residuals say so
+
+
+def test_root_returns_the_corrector_equations_at_the_point_it_returns():
+    """The continuation checks the balance from scipy's hybr result (its ``fun``) instead of evaluating it
+    again: that is the equations at the returned ``x``, bit for bit."""
+    vehicle = Balance(Chassis(ChassisParameters()), Track(TrackParameters()))
+    predicted = [0.3, -0.05, 3.7, 4.3, 0.0, 0.0, 0.0]
+    equations = CurveEquations(vehicle, 4.0, (1.5, 4.0, 4.0, 4.0), predicted, [0.6, -0.2, 0.5, 0.6])
+    solution = root(equations, predicted, method="hybr", options={"xtol": 1e-12})
+    assert solution.success
+    assert list(solution.fun) == equations(solution.x)
+    assert max(abs(x) for x in solution.fun) < 1e-9
 
 
 def test_radius_entry_and_ratio_entry_agree():

@@ -206,7 +206,8 @@ class _Curve:
         x = [float(value) for value in solution.x]
         if not all(math.isfinite(value) for value in x):
             return None
-        if max(abs(value) for value in self.residuals(x)) > _RESIDUAL:
+        # hybrd returns the equations at the x it returns: the balances there, without evaluating them again
+        if max(abs(value) for value in solution.fun[:6]) > _RESIDUAL:
             return None
         return x
 

@@ -78,6 +78,24 @@ def test_root_returns_the_corrector_equations_at_the_point_it_returns():
     assert max(abs(x) for x in solution.fun) < 1e-9
 
 
+def test_the_corrector_equations_repeat_only_the_first_point_from_memory():
+    """scipy's root evaluates at its starting point twice: the second call at the same bytes gets the first
+    answer, any other point is evaluated."""
+    vehicle = Balance(Chassis(ChassisParameters()), Track(TrackParameters()))
+    x = np.array([0.3, -0.05, 3.7, 4.3, 0.0, 0.001, 0.0])
+    y = x.copy()
+    y[0] += 0.01
+
+    def equations():
+        return CurveEquations(vehicle, 4.0, (1.5, 4.0, 4.0, 4.0), list(x), [0.6, -0.2, 0.5, 0.6])
+
+    repeated = equations()
+    assert repeated(x) == repeated(x.copy()) == equations()(x)
+    moved = equations()
+    assert moved(x) != moved(y)
+    assert moved(y) == equations()(y)
+
+
 def test_radius_entry_and_ratio_entry_agree():
     by_ratio = steady_turn(3.0, 1.5)
     by_radius = steady_turn_radius(3.0, by_ratio.radius)

@@ -112,6 +112,10 @@ class CurveEquations:
     ``scale``)::
 
         sum_i (x_i / s_i - predicted_i / s_i) tangent_i = 0
+
+    scipy's root evaluates them at its starting point twice, once for their
+    shape and once as MINPACK's first evaluation: the second answer is the
+    first one's, where the second ``x`` has the first one's bytes.
     """
 
     def __init__(self, balance: Balance, speed: float, scale: Sequence[float], predicted: Sequence[float],
@@ -130,9 +134,23 @@ class CurveEquations:
         self.t_1 = tangent[1]
         self.t_2 = tangent[2]
         self.t_3 = tangent[3]
+        self.calls = 0
+        self.first_x = b""
+        self.first_equations: list[float] = []
 
     def __call__(self, x: Any) -> list[float]:
-        """The seven equations at ``x``, the array scipy's root passes (read as floats in one call)."""
+        """The seven equations at ``x``, the float64 array scipy's root passes."""
+        self.calls += 1
+        if self.calls == 1:
+            self.first_x = x.tobytes()
+            self.first_equations = self.evaluate(x)
+            return list(self.first_equations)
+        if self.calls == 2 and x.tobytes() == self.first_x:
+            return self.first_equations
+        return self.evaluate(x)
+
+    def evaluate(self, x: Any) -> list[float]:
+        """The seven equations at ``x`` (an array, read as floats in one call)."""
         values: list[float] = x.tolist()
         r, v, belt_left, belt_right = values[0], values[1], values[2], values[3]
         residuals = self.balance.residuals(self.speed, r, v, belt_left, belt_right, values[4], values[5],

@@ -12,7 +12,8 @@ native library) per package as in ``setup.py``.
 The compiled files are cached under
 ``$XDG_CACHE_HOME/fmu_kit/mypyc/<key>`` (``~/.cache`` without
 ``XDG_CACHE_HOME``), the key a hash of every staged source, the groups, the
-Python (version, ABI suffix) and the mypy version, so rebuilding from
+Python (version, ABI suffix), the mypy version, the optimisation level and
+the linker arguments (:data:`LINK_ARGS`), so rebuilding from
 identical sources only copies them.  A cache entry is written in a temporary
 folder beside it and renamed into place, so concurrent builds never see half
 of one.
@@ -31,10 +32,14 @@ import tempfile
 from pathlib import Path
 from typing import Mapping, Sequence
 
-__all__ = ["OPT_LEVEL", "PURE_PYTHON_VARIABLE", "pure_python", "compile_staged"]
+__all__ = ["LINK_ARGS", "OPT_LEVEL", "PURE_PYTHON_VARIABLE", "pure_python", "compile_staged"]
 
 OPT_LEVEL = "3"
 """mypyc's optimisation level, here and in ``setup.py``."""
+
+LINK_ARGS = ["-s"]
+"""Extra linker arguments of every FMU extension: ``-s`` leaves out the symbol table and the debugging
+information (the dynamic symbols Python imports stay), which would double the size of the group library."""
 
 PURE_PYTHON_VARIABLE = "TRACKED_VEHICLE_PURE_PYTHON"
 """Set to ``1``, the project installs and the FMUs are built without compiled modules."""
@@ -44,9 +49,11 @@ import json, sys
 from mypyc.build import mypycify
 from setuptools import setup
 groups = json.loads(sys.argv[1])
-setup(name="fmu_kit_compiled", script_args=["build_ext", "--inplace"],
-      ext_modules=mypycify([p for paths in groups.values() for p in paths], opt_level=sys.argv[2],
-                           separate=[(paths, group) for group, paths in groups.items()]))
+extensions = mypycify([p for paths in groups.values() for p in paths], opt_level=sys.argv[2],
+                      separate=[(paths, group) for group, paths in groups.items()])
+for extension in extensions:
+    extension.extra_link_args += json.loads(sys.argv[3])
+setup(name="fmu_kit_compiled", script_args=["build_ext", "--inplace"], ext_modules=extensions)
 """
 
 
@@ -65,7 +72,7 @@ def _cache_key(staging: Path, groups: Mapping[str, Sequence[str]]) -> str:
     digest = hashlib.sha256(json.dumps({
         "groups": {group: list(paths) for group, paths in sorted(groups.items())},
         "python": sys.version, "suffix": importlib.machinery.EXTENSION_SUFFIXES[0],
-        "mypy": mypy.version.__version__, "opt_level": OPT_LEVEL}, sort_keys=True).encode())
+        "mypy": mypy.version.__version__, "opt_level": OPT_LEVEL, "link": LINK_ARGS}, sort_keys=True).encode())
     for source in sorted(staging.rglob("*.py")):
         digest.update(b"\0" + source.relative_to(staging).as_posix().encode() + b"\0" + source.read_bytes())
     return digest.hexdigest()[:32]
@@ -102,7 +109,8 @@ def _compile_into_cache(staging: Path, groups: Mapping[str, Sequence[str]], cach
     with tempfile.TemporaryDirectory(prefix="fmu_kit_mypyc_") as tmp:
         work = Path(tmp) / "src"
         shutil.copytree(staging, work, ignore=shutil.ignore_patterns("__pycache__", f"*{suffix}"))
-        done = subprocess.run([sys.executable, "-c", _BUILD_SCRIPT, json.dumps(dict(groups)), OPT_LEVEL],
+        done = subprocess.run([sys.executable, "-c", _BUILD_SCRIPT, json.dumps(dict(groups)), OPT_LEVEL,
+                               json.dumps(LINK_ARGS)],
                               cwd=work, capture_output=True, text=True)
         if done.returncode != 0:
             raise RuntimeError(f"mypyc failed (exit code {done.returncode}) compiling "

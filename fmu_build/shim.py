@@ -41,7 +41,7 @@ from xml.etree import ElementTree
 SHIM_DIR = Path(__file__).resolve().parent / "shim"
 SHIM_SOURCES = ("fmi2_shim.c", "fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h",
                 "fmukit_python.c", "fmukit_python.h")
-CFLAGS = ["-O2", "-Wall", "-Wextra", "-fPIC", "-shared"]
+CFLAGS = ["-O2", "-Wall", "-Wextra", "-fPIC", "-shared", "-s"]  # -s: no symbol table (dlsym uses the dynamic one)
 LDLIBS = ["-ldl", "-lpthread"]
 
 #: The process-wide Python start-up library beside the shim (fmukit_python.h).
@@ -72,14 +72,14 @@ def _sources_hash(compiler: List[str]) -> str:
     return digest.hexdigest()[:16]
 
 
-def _run_compiler(command: List[str]) -> None:
-    """Run one compiler command; a failure names the command and gives its stderr."""
+def _run_tool(command: List[str], what: str = "compiling the FMU shim") -> None:
+    """Run one build command (the compiler, strip); a failure names what it did, the command and its stderr."""
     try:
         result = subprocess.run(command, capture_output=True, text=True)
     except OSError as exc:
-        raise RuntimeError(f"cannot run the C compiler for the FMU shim: {shlex.join(command)}: {exc}") from exc
+        raise RuntimeError(f"{what}: cannot run {shlex.join(command)}: {exc}") from exc
     if result.returncode != 0:
-        raise RuntimeError(f"compiling the FMU shim failed (exit code {result.returncode}):\n"
+        raise RuntimeError(f"{what} failed (exit code {result.returncode}):\n"
                            f"  {shlex.join(command)}\n{result.stderr.strip()}")
 
 
@@ -116,10 +116,10 @@ def compile_shim(build_dir: Path) -> tuple[Path, Path]:
     # see a half-written library.
     tmp = Path(tempfile.mkdtemp(prefix=".fmi2_shim-", dir=build_dir))
     try:
-        _run_compiler(compiler + CFLAGS + [f"-Wl,-soname,{START_LIBRARY_NAME}",
-                                           str(SHIM_DIR / "fmukit_python.c"), "-o",
-                                           str(tmp / START_LIBRARY_NAME)] + LDLIBS)
-        _run_compiler(compiler + CFLAGS + [str(SHIM_DIR / "fmi2_shim.c"), "-o", str(tmp / shim.name)] + LDLIBS)
+        _run_tool(compiler + CFLAGS + [f"-Wl,-soname,{START_LIBRARY_NAME}",
+                                       str(SHIM_DIR / "fmukit_python.c"), "-o",
+                                       str(tmp / START_LIBRARY_NAME)] + LDLIBS)
+        _run_tool(compiler + CFLAGS + [str(SHIM_DIR / "fmi2_shim.c"), "-o", str(tmp / shim.name)] + LDLIBS)
         try:
             os.rename(tmp, target)
         except OSError:  # another build got there first
@@ -167,8 +167,8 @@ def install_shim(fmu_path: Path) -> None:
 
     In the zip, ``binaries/linux64/<modelIdentifier>.so`` becomes the compiled
     shim, the original pythonfmu Linux library moves to
-    ``binaries/linux64/pythonfmu-export.so``, the shim's Python start-up
-    library goes beside them (``binaries/linux64/libfmukit-python.so.1``),
+    ``binaries/linux64/pythonfmu-export.so`` (without its symbol table:
+    :func:`_stripped`), the shim's Python start-up library goes beside them (``binaries/linux64/libfmukit-python.so.1``),
     ``resources/python_runtime.txt`` records the CPython running this build
     (see :func:`python_runtime_text`), which the shim starts when the importer
     is not a Python process, and ``resources/python_probe.py`` describes
@@ -186,8 +186,8 @@ def install_shim(fmu_path: Path) -> None:
     Raises:
         ValueError: The FMU has no CoSimulation modelIdentifier or no Linux
             pythonfmu library.
-        RuntimeError: The shim cannot be compiled, or this Python has no
-            shared libpython.
+        RuntimeError: The shim cannot be compiled, pythonfmu's library
+            cannot be stripped, or this Python has no shared libpython.
     """
     fmu_path = Path(fmu_path)
     with zipfile.ZipFile(fmu_path) as zin:
@@ -203,7 +203,7 @@ def install_shim(fmu_path: Path) -> None:
         if inner_name in names:
             inner_bytes = zin.read(inner_name)  # already shimmed: keep the original
         elif shim_name in names:
-            inner_bytes = zin.read(shim_name)
+            inner_bytes = _stripped(zin.read(shim_name))
         else:
             raise ValueError(f"{fmu_path} has no {shim_name} (not a pythonfmu Linux FMU?)")
 
@@ -232,6 +232,20 @@ def install_shim(fmu_path: Path) -> None:
         finally:
             if os.path.exists(tmp_name):
                 os.unlink(tmp_name)
+
+
+def _stripped(library: bytes) -> bytes:
+    """The shared library ``library`` without the symbols and sections no loader needs.
+
+    ``strip --strip-unneeded`` (binutils, which Debian's C compilers depend
+    on) keeps the dynamic symbols the shim finds with dlsym, and leaves out
+    the symbol table: pythonfmu's library loses a fifth of its size.
+    """
+    with tempfile.TemporaryDirectory(prefix="fmu_kit_strip_") as tmp:
+        path = Path(tmp, INNER_LIBRARY_NAME)
+        path.write_bytes(library)
+        _run_tool(["strip", "--strip-unneeded", str(path)], "stripping pythonfmu's library")
+        return path.read_bytes()
 
 
 def _umask() -> int:

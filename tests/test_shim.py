@@ -130,6 +130,19 @@ def make(probe_file):
 # --------------------------------------------------------------------------
 
 
+def _sections(library: Path) -> set[str]:
+    """The section names of the ELF file ``library`` (readelf)."""
+    listing = subprocess.run(["readelf", "-S", "-W", str(library)], capture_output=True, text=True,
+                             check=True).stdout
+    return {line.split("]", 1)[1].split()[0] for line in listing.splitlines()
+            if line.strip().startswith("[") and "]" in line and line.split("]", 1)[1].split()}
+
+
+def _dynamic_symbols(library: Path) -> str:
+    """The dynamic symbol table of ``library`` (nm -D)."""
+    return subprocess.run(["nm", "-D", str(library)], capture_output=True, text=True, check=True).stdout
+
+
 def test_compile_shim_is_cached_and_warning_free(tmp_path):
     first, start_library = shim.compile_shim(tmp_path)
     mtime = first.stat().st_mtime_ns
@@ -148,6 +161,7 @@ def test_compile_shim_is_cached_and_warning_free(tmp_path):
     assert f"Library soname: [{shim.START_LIBRARY_NAME}]" in own
     exported = subprocess.run(["nm", "-D", "--defined-only", str(first)],
                               capture_output=True, text=True).stdout
+    assert ".symtab" not in _sections(first) and ".symtab" not in _sections(start_library)  # linked with -s
     for name in ("fmi2Instantiate", "fmi2DoStep", "fmi2GetTypesPlatform", "fmi2GetVersion",
                  "fmi2SetTime", "fmi2GetNominalsOfContinuousStates", "fmi2GetStringStatus",
                  "fmi2DeSerializeFMUstate"):
@@ -176,7 +190,13 @@ def test_install_shim_layout(probe_fmu, tmp_path):
 
     lib = "binaries/linux64/ShimtestSlaveProbe.so"
     export = Path(pythonfmu.__file__).parent / "resources/binaries/linux64/libpythonfmu-export.so"
-    assert after["binaries/linux64/pythonfmu-export.so"] == export.read_bytes()
+    inner = tmp_path / shim.INNER_LIBRARY_NAME
+    inner.write_bytes(after["binaries/linux64/pythonfmu-export.so"])
+    # pythonfmu's library without its symbol table: every dynamic symbol the shim finds by dlsym stays
+    assert inner.stat().st_size < export.stat().st_size
+    assert ".symtab" in _sections(export) and ".symtab" not in _sections(inner)
+    assert _sections(inner) == _sections(export) - {".symtab", ".strtab"}
+    assert _dynamic_symbols(inner) == _dynamic_symbols(export)
     compiled, start_library = shim.compile_shim(Path(os.environ["XDG_CACHE_HOME"]) / "fmu_kit")
     assert after[lib] == compiled.read_bytes()
     assert after[f"binaries/linux64/{shim.START_LIBRARY_NAME}"] == start_library.read_bytes()
@@ -195,10 +215,10 @@ def test_install_shim_layout(probe_fmu, tmp_path):
     guid = ElementTree.fromstring(after["modelDescription.xml"]).get("guid")
     assert after["resources/fmu_guid.txt"].decode() == guid + "\n"
 
-    # Installing twice keeps the original pythonfmu library.
+    # Installing twice keeps pythonfmu's library as the first installation left it.
     shim.install_shim(original)
     with zipfile.ZipFile(original) as z:
-        assert z.read("binaries/linux64/pythonfmu-export.so") == export.read_bytes()
+        assert z.read("binaries/linux64/pythonfmu-export.so") == inner.read_bytes()
 
 
 def test_validate_fmu_reports_nothing_about_binaries(probe_fmu):

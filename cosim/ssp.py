@@ -1,9 +1,10 @@
 """A system as an SSP 1.0 package (``SystemStructure.ssd`` plus the FMUs).
 
 :func:`write_ssp` turns a :class:`cosim.system.System` into ``<name>.ssp``:
-one ``ssd:Component`` per instance (its FMU under ``resources/``), a connector
-with its unit for every input and output of the FMU, every connection, the
-units and a default experiment.  :func:`read_system` reads a package back with
+one ``ssd:Component`` per instance (its FMU under ``resources/``, stored:
+deflating a zip again saves a quarter of its size and costs every reader an
+inflation of all of it), a connector with its unit for every input and
+output of the FMU, every connection, the units and a default experiment.  :func:`read_system` reads a package back with
 fmpy's SSP reader, which validates the SSD against the SSP 1.0 schema: the
 master gets its wiring from the file and from nowhere else.
 :func:`instance_descriptions` reads the model descriptions of its FMUs.  Each
@@ -84,8 +85,8 @@ def write_ssp(path: Path, fmu_paths: dict[str, Path], name: str, system: System)
     path.parent.mkdir(parents=True, exist_ok=True)
     with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as package:
         package.writestr("SystemStructure.ssd", xml)
-        for identifier in sorted(set(instances.values())):
-            package.write(fmu_paths[identifier], f"resources/{identifier}.fmu")
+        for identifier in sorted(set(instances.values())):  # an FMU is a zip already: stored as it is
+            package.write(fmu_paths[identifier], f"resources/{identifier}.fmu", zipfile.ZIP_STORED)
     return path
 
 

@@ -23,7 +23,8 @@ Steps, the same for every FMU of the project:
    ``resources/`` (the plain packages, its own copy of pythonfmu) by the
    staged folder (with the bytecode of its Python sources for this build's
    CPython, so that an instance need not compile them in every process that
-   extracts the FMU: :func:`_compile_bytecode`), and its model description by
+   extracts the FMU, but for the sources mypyc compiled:
+   :func:`_compile_bytecode`), and its model description by
    the complete one of
    :mod:`fmu_build.model_description`, and add the FMU's own
    ``documentation/index.html`` (:mod:`fmu_build.documentation`);
@@ -38,7 +39,6 @@ identical sources may, and then run identical code.
 
 from __future__ import annotations
 
-import compileall
 import importlib
 import py_compile
 import shutil
@@ -187,22 +187,30 @@ def _stage(plan: BundlePlan, resources: Path) -> None:
         groups.setdefault(plan.renames[module.partition(".")[0]], []).append(plan.resource(module))
     if groups:
         compile_staged(resources, groups)
-    _compile_bytecode(resources)
+    _compile_bytecode(resources, {plan.resource(module) for module in plan.compiled})
 
 
-def _compile_bytecode(resources: Path) -> None:
-    """Write ``__pycache__`` bytecode of every staged source for this build's CPython.
+def _compile_bytecode(resources: Path, compiled: Collection[str]) -> None:
+    """Write ``__pycache__`` bytecode of every staged source for this build's CPython, but the ``compiled`` ones.
 
     Checked-hash pycs (PEP 552): valid wherever the FMU is extracted (no
     modification time in them), and the interpreter still compares each
     with its source's hash, so a changed source is compiled afresh.  Another
     CPython finds no pyc of its own tag and compiles the sources as before.
+    The sources mypyc compiled (``compiled``, relative to ``resources``) get
+    none: this CPython imports their extension, found before any source or
+    bytecode, and a pyc serves only the minor version that wrote it.
     """
     for stale in resources.rglob("__pycache__"):
         shutil.rmtree(stale)
-    if not compileall.compile_dir(resources, quiet=2, workers=1,
-                                  invalidation_mode=py_compile.PycInvalidationMode.CHECKED_HASH):
-        raise RuntimeError(f"compiling the FMU's Python sources in {resources} to bytecode failed")
+    for source in sorted(resources.rglob("*.py")):
+        if source.relative_to(resources).as_posix() not in compiled:
+            try:
+                py_compile.compile(str(source), doraise=True,
+                                   invalidation_mode=py_compile.PycInvalidationMode.CHECKED_HASH)
+            except py_compile.PyCompileError as error:
+                raise RuntimeError(f"compiling the FMU's Python source {source} to bytecode failed: "
+                                   f"{error.msg}") from error
 
 
 def _write_fmu(built: Path, resources: Path, entry_name: str, xml: bytes, index: str, target: Path) -> None:

@@ -5,7 +5,7 @@ which modules an FMU bundles and their private names; these tests read every
 built FMU's zip against that plan, check that no build-time module and no
 plainly named package travels, that each source comes with its bytecode for
 the build's CPython (checked against the source's hash, so that no process
-compiles it again), and that the import rewriting keeps each import form's
+compiles it again) but for those mypyc compiled, and that the import rewriting keeps each import form's
 meaning and refuses those it cannot follow.
 """
 
@@ -42,9 +42,11 @@ def test_the_fmu_carries_exactly_its_import_closure(built_fmus, identifier, shel
     with zipfile.ZipFile(built_fmus[identifier]) as fmu:
         resources = [name.removeprefix("resources/") for name in fmu.namelist() if name.startswith("resources/")]
     sources = {plan.resource(module) for module in plan.modules}
-    bytecode = {source: importlib.util.cache_from_source(source) for source in sources | {f"{plan.entry_name}.py"}}
+    compiled = {plan.resource(module) for module in plan.compiled}  # the extension is imported, never a pyc
+    bytecode = {source: importlib.util.cache_from_source(source)
+                for source in sources - compiled | {f"{plan.entry_name}.py"}}
     in_packages = {name for name in resources if "/" in name and not name.startswith("__pycache__/")}
-    expected = sources | {bytecode[source] for source in sources}
+    expected = sources | {bytecode[source] for source in sources - compiled}
     expected |= {plan.resource(module).removesuffix(".py") + SUFFIX for module in plan.compiled}
     assert in_packages == expected
     with zipfile.ZipFile(built_fmus[identifier]) as fmu:

@@ -5,9 +5,11 @@ model descriptions and the SSP file's system structure cost more than
 instantiating and initialising them; a process that runs a system again (the
 next scenario, a benchmark's repeats, a sweep's points in one worker) would
 redo all of it for the same files.  So each file is extracted once, into a
-folder of the process's own temporary folder, and each reader
-(:func:`read_once`: the model description, the system structure) reads it
-once.
+folder of the process's own temporary folder, and each reader reads it
+once: :func:`read_once` the file itself (the system structure),
+:meth:`Extraction.read` the extracted files (the model description).
+:func:`extract` reads the zip's central directory once, for the key and
+the extraction.
 
 What identifies a file is :func:`file_key`: its real path, device and inode,
 size, modification and change times (in ns), and the name, CRC-32, sizes and
@@ -35,10 +37,9 @@ import shutil
 import tempfile
 import zipfile
 from collections import OrderedDict
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Callable, TypeVar
-
-from fmpy import extract as _fmpy_extract
+from typing import Callable, Iterator, TypeVar
 
 __all__ = ["Extraction", "KEPT", "PREFIX", "READINGS", "extract", "file_key", "in_use", "read_once"]
 
@@ -57,13 +58,21 @@ def file_key(path) -> tuple:
 
     Raises OSError if there is no such file, zipfile.BadZipFile if it is not a zip file.
     """
+    with _opened(path) as (key, _):
+        return key
+
+
+@contextmanager
+def _opened(path) -> Iterator[tuple[tuple, zipfile.ZipFile]]:
+    """The :func:`file_key` of the zip file at ``path`` and the file open as a ZipFile (its directory read once)."""
     real = os.path.realpath(path)
     with open(real, "rb") as file:
         status = os.fstat(file.fileno())
         with zipfile.ZipFile(file) as package:
             members = tuple((m.filename, m.CRC, m.file_size, m.compress_size, m.header_offset)
                             for m in package.infolist())
-    return (real, status.st_dev, status.st_ino, status.st_size, status.st_mtime_ns, status.st_ctime_ns, members)
+            yield (real, status.st_dev, status.st_ino, status.st_size, status.st_mtime_ns, status.st_ctime_ns,
+                   members), package
 
 
 class _Cache:
@@ -116,8 +125,12 @@ class Extraction:
         """The extracted files (shared with every other holder: read them, do not change them)."""
 
     def read(self, reader: Callable[[str], T]) -> T:
-        """:func:`read_once` of the extracted file, with the key :func:`extract` found (no second look at it)."""
-        return _read(self._key, reader)
+        """``reader(folder)`` of the extracted files (:attr:`folder`), read once per file content and reader.
+
+        The key is the one :func:`extract` found (no second look at the
+        file); the result is shared as :func:`read_once`'s is.
+        """
+        return _read((self._key, "extracted"), reader, self.folder)
 
     def close(self) -> None:
         """Hand the extraction back (the process keeps it for the next :func:`extract` of the file)."""
@@ -138,21 +151,35 @@ def extract(path) -> Extraction:
 
     Hand it back with :meth:`Extraction.close` (or use it as a context manager).
     """
-    key = file_key(path)
-    held = _cache.extractions.get(key)
-    if held is not None and not os.path.isdir(held.folder):  # removed by someone else
-        del _cache.extractions[key]
-        held = None
-    if held is None:
-        folder = tempfile.mkdtemp(prefix=f"{Path(key[0]).stem}_", dir=_cache.root())
-        try:
-            _fmpy_extract(key[0], unzipdir=folder)
-        except BaseException:
-            shutil.rmtree(folder, ignore_errors=True)
-            raise
-        held = _cache.extractions[key] = _Folder(folder)
+    with _opened(path) as (key, package):
+        held = _cache.extractions.get(key)
+        if held is not None and not os.path.isdir(held.folder):  # removed by someone else
+            del _cache.extractions[key]
+            held = None
+        if held is None:
+            folder = tempfile.mkdtemp(prefix=f"{Path(key[0]).stem}_", dir=_cache.root())
+            try:
+                _unpack(package, folder)
+            except BaseException:
+                shutil.rmtree(folder, ignore_errors=True)
+                raise
+            held = _cache.extractions[key] = _Folder(folder)
     _cache.extractions.move_to_end(key)
     return Extraction(key, held)
+
+
+def _unpack(package: zipfile.ZipFile, folder: str) -> None:
+    """Extract ``package`` into ``folder``.
+
+    A member named with a backslash, a drive or device letter or a leading
+    slash is refused, as fmpy's ``extract`` refuses it.
+    """
+    names = package.namelist()
+    for name in names:
+        if "\\" in name or ":" in name or name.startswith("/"):
+            raise ValueError(f"illegal path {name} in {package.filename}: a member's path must use forward slashes "
+                             "and must not contain a drive or device letter or begin with a slash")
+    package.extractall(folder)
 
 
 def read_once(path, reader: Callable[[str], T]) -> T:
@@ -161,16 +188,17 @@ def read_once(path, reader: Callable[[str], T]) -> T:
     The result is shared by every caller: readers whose results nobody
     changes only (fmpy's model description, the SSP system structure).
     """
-    return _read(file_key(path), reader)
+    key = file_key(path)
+    return _read(key, reader, key[0])
 
 
-def _read(file: tuple, reader: Callable[[str], T]) -> T:
-    """``reader`` of the file whose :func:`file_key` is ``file``, read once."""
+def _read(file: tuple, reader: Callable[[str], T], argument: str) -> T:
+    """``reader(argument)``, read once for the key ``file`` (a :func:`file_key`, or one with what is read)."""
     key = (file, reader)
     if key in _cache.readings:
         _cache.readings.move_to_end(key)
         return _cache.readings[key]  # type: ignore[return-value]
-    found = reader(file[0])
+    found = reader(argument)
     _cache.readings[key] = found
     while len(_cache.readings) > READINGS:
         _cache.readings.popitem(last=False)

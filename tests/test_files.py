@@ -8,18 +8,21 @@ small zip files: a file rewritten with other content of the same size and
 modification time is extracted and read afresh; the extractions nobody holds
 beyond ``KEPT`` are removed, a held one never; the process's folder is
 removed when the process exits, and a forked child's exit leaves its
-parent's alone.
+parent's alone; a member path with a backslash, a drive or a leading slash
+is refused, as fmpy refuses it.
 """
 
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 import textwrap
 import zipfile
 from pathlib import Path
 
+import pytest
 from fmpy.fmi2 import FMU2Model, FMU2Slave
 
 from cosim import files
@@ -137,3 +140,15 @@ def test_the_process_folder_is_removed_at_exit_and_a_forked_child_leaves_its_par
     assert child_root != parent_root
     assert still_there == "True"  # the child's exit removed its own folder only
     assert not os.path.exists(child_root) and not os.path.exists(parent_root)
+
+
+def test_a_member_path_with_a_backslash_or_a_drive_is_refused_and_nothing_is_kept(tmp_path):
+    for name in ("sub\\content.txt", "c:/content.txt", "/content.txt"):
+        path = tmp_path / "bad.zip"
+        with zipfile.ZipFile(path, "w") as package:
+            package.writestr("good.txt", "good")
+            package.writestr(name, "bad")
+        before = set(Path(files._cache.root()).iterdir())
+        with pytest.raises(ValueError, match=re.escape(name)):
+            files.extract(path)
+        assert set(Path(files._cache.root()).iterdir()) == before

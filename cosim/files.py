@@ -5,8 +5,8 @@ model descriptions and the SSP file's system structure cost more than
 instantiating and initialising them; a process that runs a system again (the
 next scenario, a benchmark's repeats, a sweep's points in one worker) would
 redo all of it for the same files.  So each file is extracted once, into a
-folder of the process's own temporary folder, and each reader reads it
-once: :func:`read_once` the file itself (the system structure),
+folder of the process's own temporary folder (an FMU without the binaries
+of other platforms), and each reader reads it once: :func:`read_once` the file itself (the system structure),
 :meth:`Extraction.read` the extracted files (the model description).
 :func:`extract` reads the zip's central directory once, for the key and
 the extraction.
@@ -41,7 +41,9 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Callable, Iterator, TypeVar
 
-__all__ = ["Extraction", "KEPT", "PREFIX", "READINGS", "extract", "file_key", "in_use", "read_once"]
+from fmpy import platform, platform_tuple
+
+__all__ = ["Extraction", "KEPT", "PLATFORMS", "PREFIX", "READINGS", "extract", "file_key", "in_use", "read_once"]
 
 KEPT = 16
 """How many extractions nobody holds the process keeps for their next use."""
@@ -49,6 +51,9 @@ READINGS = 64
 """How many readings (:func:`read_once`) the process keeps."""
 PREFIX = "cosim_files_"
 """The name of the process's temporary folder begins so (the rest is tempfile's)."""
+
+PLATFORMS = (platform, platform_tuple)
+"""The folders of ``binaries/`` an extraction holds: this platform's, in FMI 2.0 and FMI 3.0 (fmpy's names)."""
 
 T = TypeVar("T")
 
@@ -169,17 +174,25 @@ def extract(path) -> Extraction:
 
 
 def _unpack(package: zipfile.ZipFile, folder: str) -> None:
-    """Extract ``package`` into ``folder``.
+    """Extract ``package`` into ``folder``, but the binaries of other platforms (of an FMU).
 
     A member named with a backslash, a drive or device letter or a leading
-    slash is refused, as fmpy's ``extract`` refuses it.
+    slash is refused, as fmpy's ``extract`` refuses it.  Of ``binaries/``
+    only this platform's folder is extracted (:data:`PLATFORMS`): the only
+    one an importer here loads.
     """
     names = package.namelist()
     for name in names:
         if "\\" in name or ":" in name or name.startswith("/"):
             raise ValueError(f"illegal path {name} in {package.filename}: a member's path must use forward slashes "
                              "and must not contain a drive or device letter or begin with a slash")
-    package.extractall(folder)
+    package.extractall(folder, members=[name for name in names if _for_this_platform(name)])
+
+
+def _for_this_platform(name: str) -> bool:
+    """False for a member in the folder of another platform than :data:`PLATFORMS` in ``binaries/``."""
+    top, _, rest = name.partition("/")
+    return top != "binaries" or "/" not in rest or rest.partition("/")[0] in PLATFORMS
 
 
 def read_once(path, reader: Callable[[str], T]) -> T:

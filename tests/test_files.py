@@ -9,7 +9,8 @@ modification time is extracted and read afresh; the extractions nobody holds
 beyond ``KEPT`` are removed, a held one never; the process's folder is
 removed when the process exits, and a forked child's exit leaves its
 parent's alone; a member path with a backslash, a drive or a leading slash
-is refused, as fmpy refuses it.
+is refused, as fmpy refuses it; of ``binaries/`` only this platform's
+folders are extracted.
 """
 
 from __future__ import annotations
@@ -152,3 +153,18 @@ def test_a_member_path_with_a_backslash_or_a_drive_is_refused_and_nothing_is_kep
         with pytest.raises(ValueError, match=re.escape(name)):
             files.extract(path)
         assert set(Path(files._cache.root()).iterdir()) == before
+
+
+def test_an_extraction_holds_the_binaries_of_this_platform_only(tmp_path):
+    names = ["modelDescription.xml", "binaries/linux64/M.so", "binaries/win64/M.dll", "binaries/darwin64/M.dylib",
+             "binaries/x86_64-linux/M.so", "binaries/x86_64-windows/M.dll", "resources/binaries/win64/data.txt"]
+    path = tmp_path / "platforms.zip"
+    with zipfile.ZipFile(path, "w") as package:
+        for name in names:
+            package.writestr(name, name)
+    with files.extract(path) as extraction:
+        held = sorted(p.relative_to(extraction.folder).as_posix() for p in Path(extraction.folder).rglob("*")
+                      if p.is_file())
+    assert files.PLATFORMS == ("linux64", "x86_64-linux")  # the machine the tests run on
+    assert held == ["binaries/linux64/M.so", "binaries/x86_64-linux/M.so", "modelDescription.xml",
+                    "resources/binaries/win64/data.txt"]

@@ -215,11 +215,12 @@ def _compile_bytecode(resources: Path, compiled: Collection[str]) -> None:
 
 def _write_fmu(built: Path, resources: Path, entry_name: str, xml: bytes, index: str, target: Path) -> None:
     """Write ``target``: the zip ``built`` with ``resources/`` replaced by the folder, the model description and
-    ``documentation/index.html``."""
+    ``documentation/index.html``, every member deflated (pythonfmu stores its Windows DLL, a third of the FMU)."""
     with zipfile.ZipFile(built) as zin, zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as zout:
-        for item in zin.infolist():
+        for item in zin.infolist():  # pythonfmu's binaries, which it stores: deflated here like the rest
             if not item.filename.startswith(("resources/", "documentation/")) and item.filename != "modelDescription.xml":
-                zout.writestr(item, zin.read(item.filename))
+                data = zin.read(item.filename)
+                zout.writestr(item, data, zipfile.ZIP_DEFLATED)
         for path in sorted(resources.rglob("*")):
             if path.is_file():
                 zout.write(path, f"resources/{path.relative_to(resources).as_posix()}")

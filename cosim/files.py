@@ -176,17 +176,34 @@ def extract(path) -> Extraction:
 def _unpack(package: zipfile.ZipFile, folder: str) -> None:
     """Extract ``package`` into ``folder``, but the binaries of other platforms (of an FMU).
 
-    A member named with a backslash, a drive or device letter or a leading
-    slash is refused, as fmpy's ``extract`` refuses it.  Of ``binaries/``
-    only this platform's folder is extracted (:data:`PLATFORMS`): the only
-    one an importer here loads.
+    A member whose path has a backslash, a drive or device letter, a
+    leading slash (fmpy's ``extract`` refuses these) or a ``..`` part
+    (zipfile's ``extractall`` would drop it) is refused, before anything is
+    written.  Of ``binaries/`` only this platform's folder is extracted
+    (:data:`PLATFORMS`): the only one an importer here loads.  Each member
+    is read whole, in one inflation (``extractall`` inflates 64 KiB at a
+    time and copies the rest of the input at each).
     """
-    names = package.namelist()
-    for name in names:
-        if "\\" in name or ":" in name or name.startswith("/"):
+    members = package.infolist()
+    for member in members:
+        name = member.filename
+        if "\\" in name or ":" in name or name.startswith("/") or ".." in name.split("/"):
             raise ValueError(f"illegal path {name} in {package.filename}: a member's path must use forward slashes "
-                             "and must not contain a drive or device letter or begin with a slash")
-    package.extractall(folder, members=[name for name in names if _for_this_platform(name)])
+                             "and must not contain a drive or device letter, begin with a slash or go up (..)")
+    made = set()
+    for member in members:
+        if not _for_this_platform(member.filename):
+            continue
+        target = os.path.join(folder, *member.filename.split("/"))
+        if member.is_dir():
+            os.makedirs(target, exist_ok=True)
+            continue
+        parent = os.path.dirname(target)
+        if parent not in made:
+            os.makedirs(parent, exist_ok=True)
+            made.add(parent)
+        with open(target, "wb") as file:
+            file.write(package.read(member))
 
 
 def _for_this_platform(name: str) -> bool:

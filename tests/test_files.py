@@ -8,8 +8,8 @@ small zip files: a file rewritten with other content of the same size and
 modification time is extracted and read afresh; the extractions nobody holds
 beyond ``KEPT`` are removed, a held one never; the process's folder is
 removed when the process exits, and a forked child's exit leaves its
-parent's alone; a member path with a backslash, a drive or a leading slash
-is refused, as fmpy refuses it; of ``binaries/`` only this platform's
+parent's alone; a member path with a backslash, a drive, a leading slash
+(as fmpy refuses them) or a ``..`` is refused; of ``binaries/`` only this platform's
 folders are extracted.  A bad model description gives an FmuFile the
 problems fmpy's own reader lists (its schema is compiled once per process
 here, cosim.host.read_model_description).
@@ -145,8 +145,8 @@ def test_the_process_folder_is_removed_at_exit_and_a_forked_child_leaves_its_par
     assert not os.path.exists(child_root) and not os.path.exists(parent_root)
 
 
-def test_a_member_path_with_a_backslash_or_a_drive_is_refused_and_nothing_is_kept(tmp_path):
-    for name in ("sub\\content.txt", "c:/content.txt", "/content.txt"):
+def test_a_member_path_with_a_backslash_a_drive_or_an_up_is_refused_and_nothing_is_kept(tmp_path):
+    for name in ("sub\\content.txt", "c:/content.txt", "/content.txt", "../content.txt", "sub/../../content.txt"):
         path = tmp_path / "bad.zip"
         with zipfile.ZipFile(path, "w") as package:
             package.writestr("good.txt", "good")

@@ -8,18 +8,24 @@ small zip files: a file rewritten with other content of the same size and
 modification time is extracted and read afresh; the extractions nobody holds
 beyond ``KEPT`` are removed, a held one never; the process's folder is
 removed when the process exits, and a forked child's exit leaves its
-parent's alone.
+parent's alone; a member path with a backslash, a drive, a leading slash
+(as fmpy refuses them) or a ``..`` is refused; of ``binaries/`` only this platform's
+folders are extracted.  A bad model description gives an FmuFile the
+problems fmpy's own reader lists (its schema is compiled once per process
+here, cosim.host.read_model_description).
 """
 
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 import textwrap
 import zipfile
 from pathlib import Path
 
+import pytest
 from fmpy.fmi2 import FMU2Model, FMU2Slave
 
 from cosim import files
@@ -137,3 +143,59 @@ def test_the_process_folder_is_removed_at_exit_and_a_forked_child_leaves_its_par
     assert child_root != parent_root
     assert still_there == "True"  # the child's exit removed its own folder only
     assert not os.path.exists(child_root) and not os.path.exists(parent_root)
+
+
+def test_a_member_path_with_a_backslash_a_drive_or_an_up_is_refused_and_nothing_is_kept(tmp_path):
+    for name in ("sub\\content.txt", "c:/content.txt", "/content.txt", "../content.txt", "sub/../../content.txt"):
+        path = tmp_path / "bad.zip"
+        with zipfile.ZipFile(path, "w") as package:
+            package.writestr("good.txt", "good")
+            package.writestr(name, "bad")
+        before = set(Path(files._cache.root()).iterdir())
+        with pytest.raises(ValueError, match=re.escape(name)):
+            files.extract(path)
+        assert set(Path(files._cache.root()).iterdir()) == before
+
+
+def test_an_extraction_holds_the_binaries_of_this_platform_only(tmp_path):
+    names = ["modelDescription.xml", "binaries/linux64/M.so", "binaries/win64/M.dll", "binaries/darwin64/M.dylib",
+             "binaries/x86_64-linux/M.so", "binaries/x86_64-windows/M.dll", "resources/binaries/win64/data.txt"]
+    path = tmp_path / "platforms.zip"
+    with zipfile.ZipFile(path, "w") as package:
+        for name in names:
+            package.writestr(name, name)
+    with files.extract(path) as extraction:
+        held = sorted(p.relative_to(extraction.folder).as_posix() for p in Path(extraction.folder).rglob("*")
+                      if p.is_file())
+    assert files.PLATFORMS == ("linux64", "x86_64-linux")  # the machine the tests run on
+    assert held == ["binaries/linux64/M.so", "binaries/x86_64-linux/M.so", "modelDescription.xml",
+                    "resources/binaries/win64/data.txt"]
+
+
+def rewritten_fmu(source: Path, target: Path, change) -> Path:
+    """``source`` with its modelDescription.xml changed by ``change`` (text -> text)."""
+    with zipfile.ZipFile(source) as zin, zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename == "modelDescription.xml":
+                data = change(data.decode()).encode()
+            zout.writestr(item, data)
+    return target
+
+
+def test_a_bad_model_description_gives_fmpys_validation_error(built_fmus, tmp_path):
+    """Against the schema and against fmpy's further checks: the problems fmpy's own reader lists."""
+    import fmpy
+    from fmpy.model_description import ValidationError
+
+    bad = {"schema": lambda xml: xml.replace("<ModelVariables>", "<Bogus/>\n  <ModelVariables>", 1),
+           "checks": lambda xml: xml.replace('name="L"', 'name="n"', 1)}  # two variables named n
+    for kind, change in bad.items():
+        path = rewritten_fmu(built_fmus["TrackModule"], tmp_path / f"{kind}.fmu", change)
+        with pytest.raises(ValidationError) as expected:
+            fmpy.read_model_description(str(path))
+        with pytest.raises(ValidationError) as found:
+            FmuFile(path)
+        assert found.value.problems == expected.value.problems and found.value.problems, kind
+        assert (kind == "schema") == ("Bogus" in str(found.value)), kind
+        assert not [folder for folder in files.in_use() if Path(folder).name.startswith(f"{kind}_")]

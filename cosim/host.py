@@ -17,24 +17,18 @@ a failed call.  Every call goes through the FMU's real binary.
 
 from __future__ import annotations
 
-import functools
-import os
 from ctypes import byref
 from pathlib import Path
 
-import fmpy
-from fmpy import read_model_description as _fmpy_read_model_description
+from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (FMU2Model, FMU2Slave, calloc, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, free)
 from fmpy.logging import addLoggerProxy
-from fmpy.model_description import ValidationError
-from fmpy.validation import validate_model_description
-from lxml import etree
 
 from .files import extract
 
-__all__ = ["FmuFile", "FmuInstance", "FMICallException", "declared_feedthrough", "read_model_description"]
+__all__ = ["FmuFile", "FmuInstance", "FMICallException", "declared_feedthrough"]
 
 # fmpy's logger proxy (addLoggerProxy) keeps ONE logger for the whole process,
 # the last one registered, so a logger per instance would receive the messages
@@ -51,40 +45,6 @@ def _dispatch(environment, instance_name, status, category, message):
 
 _LOGGER = fmi2CallbackLoggerTYPE(_dispatch)
 _next_environment = 0
-
-
-_SCHEMAS = {"1.0": ("fmi1", "fmiModelDescription.xsd"), "2.0": ("fmi2", "fmi2ModelDescription.xsd"),
-            "3.": ("fmi3", "fmi3ModelDescription.xsd")}
-"""fmpy's schema of each FMI version (by ``fmiVersion``, FMI 3.x by its prefix), as its reader chooses it."""
-
-
-@functools.cache
-def _schema(version: str) -> etree.XMLSchema:
-    """fmpy's XML schema of the FMI ``version`` (a key of :data:`_SCHEMAS`), compiled once per process."""
-    return etree.XMLSchema(file=os.path.join(os.path.dirname(fmpy.__file__), "schema", *_SCHEMAS[version]))
-
-
-def read_model_description(folder: str):
-    """fmpy's model description of the FMU extracted into ``folder``, validated as fmpy validates it.
-
-    What ``fmpy.read_model_description(folder)`` does, with its errors (a
-    ValidationError listing each problem), but for the compilation of the
-    XML schema, which costs more than reading the description and is done
-    once per process and FMI version here instead of once per FMU: the
-    description is checked against fmpy's schema, read by fmpy without
-    validation, then checked by fmpy's ``validate_model_description``.
-    """
-    root = etree.parse(os.path.join(folder, "modelDescription.xml")).getroot()
-    version = root.get("fmiVersion") or ""
-    key = "3." if version.startswith("3.") else version
-    if key in _SCHEMAS and not _schema(key).validate(root):
-        raise ValidationError(["%s (line %d, column %d): %s" % (e.level_name, e.line, e.column, e.message)
-                               for e in _schema(key).error_log])
-    model_description = _fmpy_read_model_description(folder, validate=False)  # another version: fmpy's error
-    problems = validate_model_description(model_description)
-    if problems:
-        raise ValidationError(problems)
-    return model_description
 
 
 def declared_feedthrough(model_description) -> dict[str, set[str]]:

@@ -10,9 +10,7 @@ beyond ``KEPT`` are removed, a held one never; the process's folder is
 removed when the process exits, and a forked child's exit leaves its
 parent's alone; a member path with a backslash, a drive, a leading slash
 (as fmpy refuses them) or a ``..`` is refused; of ``binaries/`` only this platform's
-folders are extracted.  A bad model description gives an FmuFile the
-problems fmpy's own reader lists (its schema is compiled once per process
-here, cosim.host.read_model_description).
+folders are extracted.
 """
 
 from __future__ import annotations
@@ -170,32 +168,3 @@ def test_an_extraction_holds_the_binaries_of_this_platform_only(tmp_path):
     assert files.PLATFORMS == ("linux64", "x86_64-linux")  # the machine the tests run on
     assert held == ["binaries/linux64/M.so", "binaries/x86_64-linux/M.so", "modelDescription.xml",
                     "resources/binaries/win64/data.txt"]
-
-
-def rewritten_fmu(source: Path, target: Path, change) -> Path:
-    """``source`` with its modelDescription.xml changed by ``change`` (text -> text)."""
-    with zipfile.ZipFile(source) as zin, zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as zout:
-        for item in zin.infolist():
-            data = zin.read(item.filename)
-            if item.filename == "modelDescription.xml":
-                data = change(data.decode()).encode()
-            zout.writestr(item, data)
-    return target
-
-
-def test_a_bad_model_description_gives_fmpys_validation_error(built_fmus, tmp_path):
-    """Against the schema and against fmpy's further checks: the problems fmpy's own reader lists."""
-    import fmpy
-    from fmpy.model_description import ValidationError
-
-    bad = {"schema": lambda xml: xml.replace("<ModelVariables>", "<Bogus/>\n  <ModelVariables>", 1),
-           "checks": lambda xml: xml.replace('name="L"', 'name="n"', 1)}  # two variables named n
-    for kind, change in bad.items():
-        path = rewritten_fmu(built_fmus["TrackModule"], tmp_path / f"{kind}.fmu", change)
-        with pytest.raises(ValidationError) as expected:
-            fmpy.read_model_description(str(path))
-        with pytest.raises(ValidationError) as found:
-            FmuFile(path)
-        assert found.value.problems == expected.value.problems and found.value.problems, kind
-        assert (kind == "schema") == ("Bogus" in str(found.value)), kind
-        assert not [folder for folder in files.in_use() if Path(folder).name.startswith(f"{kind}_")]

@@ -8,7 +8,8 @@ Steps, the same for every FMU of the project:
 2. plan the bundle (:func:`plan_bundle`): the modules of the bundled
    packages (the project's and pythonfmu's own) that the entry imports,
    statically (:func:`fmu_build.renaming.import_closure`), and nothing else (no
-   build-time module), each package under a name private to this FMU and
+   build-time module: pythonfmu's ``__init__`` goes in without its import of
+   pythonfmu's builder, :func:`bundled_source`), each package under a name private to this FMU and
    these sources, ``_<model identifier, lower case>_<hash12>_<package>``,
    the hash covering every bundled source; the entry module is
    ``trackedvehicle_fmu_<model identifier, lower case>_<hash12>``;
@@ -93,6 +94,25 @@ else:
 PYTHONFMU_PACKAGE = Path(pythonfmu.__file__).resolve().parent
 """pythonfmu's package folder: bundled, renamed, like the project's packages."""
 
+_BUILDER_IMPORT = "from .builder import FmuBuilder\n"
+"""The line of pythonfmu's ``__init__`` that imports its FMU builder."""
+
+
+def bundled_source(module: str, path: Path) -> str:
+    """The source of the bundled ``module`` (plain dotted name) from its file ``path``, as an FMU carries it.
+
+    pythonfmu's ``__init__`` without the import of its builder: ``FmuBuilder``
+    makes FMUs and is never used inside one, and importing it (its module,
+    argparse and xml.dom.minidom) was about a fifth of an FMU's first
+    instantiation in a process.  Every other module as its file has it.
+    """
+    source = path.read_text(encoding="utf-8")
+    if module != "pythonfmu":
+        return source
+    if _BUILDER_IMPORT not in source:
+        raise RuntimeError(f"{path}: pythonfmu's __init__ has no line {_BUILDER_IMPORT.strip()!r} to leave out")
+    return source.replace(_BUILDER_IMPORT, "", 1)
+
 
 @dataclass(frozen=True)
 class BundlePlan:
@@ -134,7 +154,7 @@ def plan_bundle(shell: str, model_identifier: str, packages: list[Path],
     entry_source = _ENTRY_TEMPLATE.format(identifier=model_identifier, module=module_name, shell=class_name)
     folders = {package.name: package for package in packages} | {"pythonfmu": PYTHONFMU_PACKAGE}
     # pythonfmu's builder imports the user's script by a computed name, at build time only
-    modules = import_closure(entry_source, folders, computed_imports_in={"pythonfmu"})
+    modules = import_closure(entry_source, folders, computed_imports_in={"pythonfmu"}, source_of=bundled_source)
     digest = source_digest(entry_source, modules)
     prefix = private_prefix(model_identifier, digest)
     return BundlePlan(entry_name=f"{ENTRY_MODULE_PREFIX}{model_identifier.lower()}_{digest[:12]}",
@@ -180,7 +200,7 @@ def _stage(plan: BundlePlan, resources: Path) -> None:
     for module, source in plan.modules.items():
         target = resources / plan.resource(module)
         target.parent.mkdir(parents=True, exist_ok=True)
-        target.write_text(rename_imports(source.read_text(encoding="utf-8"), plan.renames, str(source)),
+        target.write_text(rename_imports(bundled_source(module, source), plan.renames, str(source)),
                           encoding="utf-8")
     groups: dict[str, list[str]] = {}
     for module in plan.compiled:  # one mypyc group (native library) per package, as in setup.py

@@ -34,7 +34,7 @@ import io
 import re
 import tokenize
 from pathlib import Path
-from typing import Collection, Mapping
+from typing import Callable, Collection, Mapping
 
 __all__ = ["ImportRewriteError", "import_closure", "source_digest", "private_prefix", "rename_imports"]
 
@@ -105,7 +105,8 @@ def _imported_names(tree: ast.AST, module: str, is_package: bool, packages: Mapp
 
 
 def import_closure(entry_source: str, packages: Mapping[str, Path], entry_name: str = "<entry>",
-                   computed_imports_in: Collection[str] = ()) -> dict[str, Path]:
+                   computed_imports_in: Collection[str] = (),
+                   source_of: Callable[[str, Path], str] | None = None) -> dict[str, Path]:
     """The modules of ``packages`` that the entry module imports, directly or not: {module name: source}.
 
     ``packages`` maps each bundled top-level package name to its folder.  Every
@@ -119,6 +120,9 @@ def import_closure(entry_source: str, packages: Mapping[str, Path], entry_name: 
     literal name is followed; one of a computed name cannot be, and raises,
     except in the top-level packages ``computed_imports_in``, vouched for by
     the caller not to import bundled modules that way.
+
+    ``source_of(module, path)`` gives the text of a module from its file
+    (default: the file's text), for a bundle that carries a module changed.
 
     Raises:
         ImportRewriteError: A bundled module that does not exist, or an import
@@ -143,7 +147,8 @@ def import_closure(entry_source: str, packages: Mapping[str, Path], entry_name: 
                                                  f"{parts[0]} has no module {candidate}")
                     break  # `from X import name`: a name that X defines, not a module
                 found[candidate] = path
-                pending.append((candidate, path.read_text(encoding="utf-8"), path.name == "__init__.py"))
+                source = source_of(candidate, path) if source_of else path.read_text(encoding="utf-8")
+                pending.append((candidate, source, path.name == "__init__.py"))
     return dict(sorted(found.items()))
 
 

@@ -33,7 +33,7 @@ BUILD_TIME = ("fmu_build.packaging", "fmu_build.shim", "cosim.host", "fmu_build.
               "fmu_build.renaming", "fmu_build.compiling", "track_cosim.verify_track", "track_cosim.cli",
               "track_cosim.sweep", "cosim.master", "cosim_bench.bench", "cosim.ssp",
               "track_cosim.building",
-              "pythonfmu.csvbuilder", "pythonfmu.deploy", "pythonfmu.__main__")
+              "pythonfmu.csvbuilder", "pythonfmu.deploy", "pythonfmu.__main__", "pythonfmu.builder")
 
 
 @pytest.mark.parametrize("identifier, shell, packages", build.FMUS, ids=[row[0] for row in build.FMUS])

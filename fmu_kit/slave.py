@@ -71,6 +71,7 @@ import sys
 import threading
 import typing
 import weakref
+from types import MappingProxyType
 from typing import Any, Dict, List, NamedTuple, Sequence, Tuple
 
 from pythonfmu import Fmi2Slave, Integer, Real
@@ -257,63 +258,56 @@ class FmuSlave(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        variables = self.VARIABLES
-        self.values: List[Any] = [v.start if v.causality != OUTPUT else type_zero(v) for v in variables]
-        self.vr = {v.name: i for i, v in enumerate(variables)}
-        self._parameter = [v.causality == PARAMETER for v in variables]
-        self._input = [v.causality == INPUT for v in variables]
-        self._integer = [v.type == INTEGER for v in variables]
-        self._real_refs = frozenset(vr for vr, integer in enumerate(self._integer) if not integer)
-        self._integer_refs = frozenset(vr for vr, integer in enumerate(self._integer) if integer)
+        tables = _class_tables(type(self))
+        self.__dict__.update(tables.shared)  # the class's tables, shared by its instances (immutable)
+        self.values: List[Any] = list(tables.start_values)
         self.model_exchange = False  # set by the FMI shim for an instance of Model Exchange
         self._set_feedthrough()
-        real_inputs = [v.causality == INPUT and v.type != INTEGER for v in variables]
-        self._low: List[float] = []  # set_values' fast path: a real input's declared range (the finite
-        self._high: List[float] = []  # doubles where none is declared, so NaN and +-inf fail); no value
-        for v, real in zip(variables, real_inputs):  # passes for the other variables
-            low, high = (-_LARGEST if v.minimum is None else v.minimum,
-                         _LARGEST if v.maximum is None else v.maximum) if real else _NEVER
-            self._low.append(low)
-            self._high.append(high)
-        self._state_integer = {name: kind is int for name, kind in typing.get_type_hints(self.STATE).items()}
-        self._output_refs = [i for i, v in enumerate(variables) if v.causality == OUTPUT]
-        first = self._output_refs[0] if self._output_refs else 0
-        contiguous = self._output_refs == list(range(first, first + len(self._output_refs)))
-        self._output_slice = slice(first, first + len(self._output_refs)) if contiguous else None
-        self._output_position = {vr: k for k, vr in enumerate(self._output_refs)}  # in compute_outputs
-        self._direct_inputs = [frozenset(self.vr[name] for name in v.depends_on) for v in variables]
         self._consecutive: Dict[tuple, List[int]] = {}  # (first, end) -> the run of references, made once
-        defaults = self.STATE._field_defaults
-        self.state = self.STATE._make(defaults.get(name, 0.0) for name in self.STATE._fields)  # 0 where none
+        self.state = tables.start_state
         self.initialized = False
         self.model = None
         self.time = 0.0  # the time of Model Exchange (fmi2SetTime)
         self.modes: Tuple[int, ...] = ()  # the discrete states of Model Exchange, switched in event mode
-        self._state_refs = [self.vr[c.variable] for c in self.CONTINUOUS_STATES]
-        self._derivative_refs = [self.vr[c.derivative] for c in self.CONTINUOUS_STATES]
-        self._derivative_names = [c.derivative for c in self.CONTINUOUS_STATES]  # for messages
-        self._indicator_names = [f"event indicator {k}" for k in range(self.EVENT_INDICATORS)]
-        self._first_local = next((i for i, v in enumerate(variables) if v.causality == LOCAL), len(variables))
         self._outputs_stale = True
         self._last_step = None  # (t, h) of the last doStep, for error messages
-        for vr, v in enumerate(variables):
-            self.register_variable(self._pythonfmu_variable(vr, v))
         self._pin_entry_namespace()
         self.set_real = self.set_values  # see set_real
         _new_slaves[threading.get_ident()] = weakref.ref(self)
 
-    def _feedthrough(self, model_exchange: bool) -> List[bool]:
-        """Per variable, whether setting it changes outputs in the interface: a parameter, or an input an output
-        depends on directly (:data:`MODEL_EXCHANGE_FEEDTHROUGH` aside in Co-Simulation)."""
-        feeding = {name for v in self.VARIABLES if model_exchange or v.name not in self.MODEL_EXCHANGE_FEEDTHROUGH
-                   for name in v.depends_on}
-        return [v.name in feeding or v.causality == PARAMETER for v in self.VARIABLES]
+    @property
+    def vars(self) -> Dict[int, Any]:
+        """pythonfmu's variable objects (``Real``, ``Integer``), registered at the first read.
+
+        pythonfmu 0.7.0 reads them in its Python code only: ``to_xml`` (the
+        model description it writes at the build) and the methods fmu_kit
+        does not replace (``get_boolean``, ``set_string``, ...), which the FMI
+        shim does not forward for an FMU without Boolean and String
+        variables; neither pythonfmu's C++ layer nor the shim reads them.
+        Each has a getter and a setter bound to its slave: registered at
+        every fmi2Instantiate and fmi2Reset (a new slave), they were most of
+        the cost of both.
+        """
+        registered = self.__dict__["_pythonfmu_vars"]
+        if not self.__dict__["_pythonfmu_vars_registered"]:
+            self.__dict__["_pythonfmu_vars_registered"] = True
+            for vr, v in enumerate(self.VARIABLES):
+                self.register_variable(self._pythonfmu_variable(vr, v))
+        return registered
+
+    @vars.setter
+    def vars(self, mapping) -> None:
+        """``Fmi2Slave.__init__``'s empty mapping, which the first read of :attr:`vars` fills."""
+        self.__dict__["_pythonfmu_vars"] = mapping
+        self.__dict__["_pythonfmu_vars_registered"] = False
 
     def _set_feedthrough(self) -> None:
-        """The variables whose sets make the outputs stale, for the instance's interface."""
-        self._feeds_outputs = self._feedthrough(self.model_exchange)
-        self._feeding_inputs = {vr for vr, (v, feeds) in enumerate(zip(self.VARIABLES, self._feeds_outputs))
-                                if feeds and v.causality == INPUT and v.type != INTEGER}
+        """The variables whose sets make the outputs stale, for the instance's interface.
+
+        (``_feeds_outputs``: per variable, whether setting it changes outputs;
+        ``_feeding_inputs``: the real inputs among them, :func:`_feedthrough`.)
+        """
+        self._feeds_outputs, self._feeding_inputs = self._feedthrough_tables[self.model_exchange]
 
     def _pin_entry_namespace(self) -> None:
         """Hold one reference to the globals of the pythonfmu entry module, never released.
@@ -615,7 +609,7 @@ class FmuSlave(Fmi2Slave):
         return self._typed_values(vrs, True)
 
     def _shim_tables(self) -> Tuple[bytes, bytes, bytes] | None:
-        """What the FMI shim's fast paths read, once per slave (``fmu_build/shim/fmi2_shim.c``, "Fast paths").
+        """What the FMI shim's fast paths read, asked once per slave (``fmu_build/shim/fmi2_shim.c``, "Fast paths").
 
         Per value reference a byte of flags: :data:`SHIM_GET_REAL` where
         :meth:`get_real` returns the stored value (a Real variable that is no
@@ -627,23 +621,9 @@ class FmuSlave(Fmi2Slave):
         outputs stale in that interface; then the low and the high
         bounds of that fast path as doubles (native byte order).  None when
         the class replaces one of those methods: the shim then calls them.
+        Made once per class (:func:`_class_tables`).
         """
-        kind = type(self)
-        if (kind.get_real is not FmuSlave.get_real or kind.get_integer is not FmuSlave.get_integer
-                or kind.set_values is not FmuSlave.set_values):
-            return None
-        flags = bytearray(len(self.values))
-        feeds = zip(self._feedthrough(False), self._feedthrough(True))
-        for vr, (integer, low, high, (co_simulation, model_exchange)) in enumerate(zip(self._integer, self._low,
-                                                                                        self._high, feeds)):
-            if integer:
-                flags[vr] |= SHIM_GET_INTEGER
-            elif vr < self._first_local:
-                flags[vr] |= SHIM_GET_REAL
-            if low <= high and float(low) == low and float(high) == high:  # a real input, bounds as doubles
-                flags[vr] |= (SHIM_SET_REAL | (SHIM_FEEDS_CO_SIMULATION if co_simulation else 0)
-                              | (SHIM_FEEDS_MODEL_EXCHANGE if model_exchange else 0))
-        return bytes(flags), array.array("d", self._low).tobytes(), array.array("d", self._high).tobytes()
+        return _class_tables(type(self)).shim
 
     def _real_variable(self, vr: int) -> bool:
         """Whether ``vr`` names a Real variable (an unknown reference names none: get and set report it)."""
@@ -1061,6 +1041,112 @@ class FmuSlave(Fmi2Slave):
                            f"({exc!r})")
         self._last_step = None
         self._outputs_stale = True
+
+
+class _ClassTables(NamedTuple):
+    """What :class:`FmuSlave` derives from a shell class's declarations alone, made once per class."""
+
+    shared: Dict[str, Any]
+    """Attributes every instance binds to the same immutable objects (its ``__init__`` copies them in)."""
+    start_values: Tuple[Any, ...]
+    """Each variable's value in a fresh instance: its start, 0 of its type for an output."""
+    start_state: Any
+    """The internal states of a fresh instance: the STATE's defaults, 0.0 where it has none."""
+    shim: Tuple[bytes, bytes, bytes] | None
+    """:meth:`FmuSlave._shim_tables`."""
+
+
+def _class_tables(kind: type) -> _ClassTables:
+    """The :class:`_ClassTables` of the shell class ``kind``, kept in the class itself.
+
+    A class's VARIABLES, STATE, CONTINUOUS_STATES, EVENT_INDICATORS and
+    MODEL_EXCHANGE_FEEDTHROUGH are fixed, so every fmi2Instantiate and
+    fmi2Reset (a new slave) of one FMU shares them.  They live as long as the
+    class (in an FMU: the entry module's, made once per process), so new
+    instances add nothing to memory.  (Two threads making a class's first
+    instances at once may each make them: equal tables, one kept.)
+    """
+    tables = kind.__dict__.get("_fmu_kit_class_tables")
+    if tables is None:
+        tables = _make_class_tables(kind)
+        kind._fmu_kit_class_tables = tables
+    return tables
+
+
+def _make_class_tables(kind: type) -> _ClassTables:
+    variables = kind.VARIABLES
+    vr = {v.name: i for i, v in enumerate(variables)}
+    integer = tuple(v.type == INTEGER for v in variables)
+    low, high = [], []  # set_values' fast path: a real input's declared range (the finite doubles where none
+    for v in variables:  # is declared, so NaN and +-inf fail); no value passes for the other variables
+        real_input = v.causality == INPUT and v.type != INTEGER
+        bounds = (-_LARGEST if v.minimum is None else v.minimum,
+                  _LARGEST if v.maximum is None else v.maximum) if real_input else _NEVER
+        low.append(bounds[0])
+        high.append(bounds[1])
+    output_refs = tuple(i for i, v in enumerate(variables) if v.causality == OUTPUT)
+    first = output_refs[0] if output_refs else 0
+    contiguous = output_refs == tuple(range(first, first + len(output_refs)))
+    first_local = next((i for i, v in enumerate(variables) if v.causality == LOCAL), len(variables))
+    feedthrough = (_feedthrough(kind, False), _feedthrough(kind, True))
+    shared = {
+        "vr": MappingProxyType(vr),
+        "_parameter": tuple(v.causality == PARAMETER for v in variables),
+        "_input": tuple(v.causality == INPUT for v in variables),
+        "_integer": integer,
+        "_real_refs": frozenset(i for i, is_integer in enumerate(integer) if not is_integer),
+        "_integer_refs": frozenset(i for i, is_integer in enumerate(integer) if is_integer),
+        "_feedthrough_tables": tuple(
+            (feeds, frozenset(i for i, (v, feeding) in enumerate(zip(variables, feeds))
+                              if feeding and v.causality == INPUT and v.type != INTEGER))
+            for feeds in feedthrough),
+        "_low": tuple(low),
+        "_high": tuple(high),
+        "_state_integer": MappingProxyType({name: hint is int
+                                            for name, hint in typing.get_type_hints(kind.STATE).items()}),
+        "_output_refs": output_refs,
+        "_output_slice": slice(first, first + len(output_refs)) if contiguous else None,
+        "_output_position": MappingProxyType({i: k for k, i in enumerate(output_refs)}),  # in compute_outputs
+        "_direct_inputs": tuple(frozenset(vr[name] for name in v.depends_on) for v in variables),
+        "_state_refs": tuple(vr[c.variable] for c in kind.CONTINUOUS_STATES),
+        "_derivative_refs": tuple(vr[c.derivative] for c in kind.CONTINUOUS_STATES),
+        "_derivative_names": tuple(c.derivative for c in kind.CONTINUOUS_STATES),  # for messages
+        "_indicator_names": tuple(f"event indicator {k}" for k in range(kind.EVENT_INDICATORS)),
+        "_first_local": first_local,
+    }
+    defaults = kind.STATE._field_defaults
+    return _ClassTables(
+        shared=shared,
+        start_values=tuple(v.start if v.causality != OUTPUT else type_zero(v) for v in variables),
+        start_state=kind.STATE._make(defaults.get(name, 0.0) for name in kind.STATE._fields),  # 0 where none
+        shim=_shim_tables(kind, integer, low, high, first_local, feedthrough))
+
+
+def _feedthrough(kind: type, model_exchange: bool) -> Tuple[bool, ...]:
+    """Per variable, whether setting it changes outputs in the interface: a parameter, or an input an output
+    depends on directly (:data:`FmuSlave.MODEL_EXCHANGE_FEEDTHROUGH` aside in Co-Simulation)."""
+    feeding = {name for v in kind.VARIABLES if model_exchange or v.name not in kind.MODEL_EXCHANGE_FEEDTHROUGH
+               for name in v.depends_on}
+    return tuple(v.name in feeding or v.causality == PARAMETER for v in kind.VARIABLES)
+
+
+def _shim_tables(kind: type, integer, low, high, first_local: int, feedthrough) -> Tuple[bytes, bytes, bytes] | None:
+    """:meth:`FmuSlave._shim_tables` of the class ``kind``, from its tables (:func:`_make_class_tables`)."""
+    if (kind.get_real is not FmuSlave.get_real or kind.get_integer is not FmuSlave.get_integer
+            or kind.set_values is not FmuSlave.set_values):
+        return None
+    flags = bytearray(len(integer))
+    feeds = zip(*feedthrough)
+    for vr, (is_integer, vr_low, vr_high, (co_simulation, model_exchange)) in enumerate(zip(integer, low, high,
+                                                                                            feeds)):
+        if is_integer:
+            flags[vr] |= SHIM_GET_INTEGER
+        elif vr < first_local:
+            flags[vr] |= SHIM_GET_REAL
+        if vr_low <= vr_high and float(vr_low) == vr_low and float(vr_high) == vr_high:  # a real input, bounds
+            flags[vr] |= (SHIM_SET_REAL | (SHIM_FEEDS_CO_SIMULATION if co_simulation else 0)  # as doubles
+                          | (SHIM_FEEDS_MODEL_EXCHANGE if model_exchange else 0))
+    return bytes(flags), array.array("d", low).tobytes(), array.array("d", high).tobytes()
 
 
 def article(causality: str) -> str:

@@ -1064,7 +1064,7 @@ def _class_tables(kind: type) -> _ClassTables:
     fmi2Reset (a new slave) of one FMU shares them.  They live as long as the
     class (in an FMU: the entry module's, made once per process), so new
     instances add nothing to memory.  (Two threads making a class's first
-    instances at once may each make them: equal tables, one kept.)
+    instances at once may each make them: equal tables, the class keeps one.)
     """
     tables = kind.__dict__.get("_fmu_kit_class_tables")
     if tables is None:
@@ -1074,6 +1074,7 @@ def _class_tables(kind: type) -> _ClassTables:
 
 
 def _make_class_tables(kind: type) -> _ClassTables:
+    """The :class:`_ClassTables` of ``kind``, from its declarations (what :func:`_class_tables` keeps)."""
     variables = kind.VARIABLES
     vr = {v.name: i for i, v in enumerate(variables)}
     integer = tuple(v.type == INTEGER for v in variables)
@@ -1119,7 +1120,7 @@ def _make_class_tables(kind: type) -> _ClassTables:
         shared=shared,
         start_values=tuple(v.start if v.causality != OUTPUT else type_zero(v) for v in variables),
         start_state=kind.STATE._make(defaults.get(name, 0.0) for name in kind.STATE._fields),  # 0 where none
-        shim=_shim_tables(kind, integer, low, high, first_local, feedthrough))
+        shim=_fast_path_tables(kind, integer, low, high, first_local, feedthrough))
 
 
 def _feedthrough(kind: type, model_exchange: bool) -> Tuple[bool, ...]:
@@ -1130,7 +1131,8 @@ def _feedthrough(kind: type, model_exchange: bool) -> Tuple[bool, ...]:
     return tuple(v.name in feeding or v.causality == PARAMETER for v in kind.VARIABLES)
 
 
-def _shim_tables(kind: type, integer, low, high, first_local: int, feedthrough) -> Tuple[bytes, bytes, bytes] | None:
+def _fast_path_tables(kind: type, integer, low, high, first_local: int,
+                      feedthrough) -> Tuple[bytes, bytes, bytes] | None:
     """:meth:`FmuSlave._shim_tables` of the class ``kind``, from its tables (:func:`_make_class_tables`)."""
     if (kind.get_real is not FmuSlave.get_real or kind.get_integer is not FmuSlave.get_integer
             or kind.set_values is not FmuSlave.set_values):

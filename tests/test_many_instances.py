@@ -5,7 +5,8 @@
   settings: no cross-talk of values, states or log messages;
 - 50 instances created, run and freed again and again: after a warm-up the
   resident memory grows by at most :data:`BOUND_PER_INSTANTIATION` per
-  fmi2Instantiate.  pythonfmu 0.7.0 re-executes the entry module at every
+  fmi2Instantiate, in the lesser of two windows of ten cycles (a leak grows
+  in both; the allocator may keep one more arena, about 1 MB, once).  pythonfmu 0.7.0 re-executes the entry module at every
   fmi2Instantiate and keeps what it looked at for good; the entry module
   then binds no class of its own (fmu_kit.slave.SHELL_FINDER), so what stays
   is about 140 bytes; after each cycle no slave object is left, and no class
@@ -109,7 +110,7 @@ def entry_classes():
 
 
 def slaves():
-    gc.collect()  # a slave object is a reference cycle (its variables' getters refer to it)
+    gc.collect()  # a slave object is a reference cycle (its set_real is a method bound to it)
     # by the MRO, not isinstance: isinstance on an ABC caches every type it is asked about (memory)
     return sum(1 for o in gc.get_objects() if TrackModuleSlave in getattr(type(o), "__mro__", ()))
 
@@ -118,14 +119,19 @@ def test_creating_and_freeing_fifty_instances_repeatedly_grows_memory_by_little_
     for _ in range(3):  # warm-up: caches, allocator arenas, the first imports
         cycle(track_fmu)
     cycles = 10
-    classes_before, memory_before = entry_classes(), rss()
-    for _ in range(cycles):
-        cycle(track_fmu)
-        assert slaves() == 0  # every slave object freed with its instance
-    growth = rss() - memory_before
+    classes_before = entry_classes()
+    growths = []  # two windows of `cycles`: a leak grows in each, a one-time step of the heap (the allocator
+    for _ in range(2):  # keeping one more arena, about 1 MB) in one of them
+        memory_before = rss()
+        for _ in range(cycles):
+            cycle(track_fmu)
+            assert slaves() == 0  # every slave object freed with its instance
+        growths.append(rss() - memory_before)
+    growth = min(growths)
     instantiations = cycles * INSTANCES
-    print(f"RSS growth {growth / 1024:.0f} KiB over {instantiations} instantiations: "
-          f"{growth / instantiations / 1024:.2f} KiB each (bound {BOUND_PER_INSTANTIATION / 1024:.0f} KiB)")
+    print(f"RSS growth {growth / 1024:.0f} KiB over {instantiations} instantiations (the lesser of "
+          f"{growths[0] // 1024} and {growths[1] // 1024} KiB): {growth / instantiations / 1024:.2f} KiB each "
+          f"(bound {BOUND_PER_INSTANTIATION / 1024:.0f} KiB)")
     assert entry_classes() == classes_before == 1  # no shell class per instantiation
     assert growth <= BOUND_PER_INSTANTIATION * instantiations
 

@@ -168,9 +168,9 @@ def measure(valgrind: str, ssp: Path, work: Path, jobs: int | None = None) -> Co
 
 
 def _si(value: float) -> str:
-    for factor, prefix in ((1e9, "G"), (1e6, "M"), (1e3, "k")):
+    for factor, prefix, digits in ((1e9, "G", 3), (1e6, "M", 1), (1e3, "k", 1)):
         if abs(value) >= factor:
-            return f"{value / factor:7.1f} {prefix}"
+            return f"{value / factor:7.{digits}f} {prefix}"
     return f"{value:7.0f}  "
 
 

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 from collections import defaultdict
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from .system import Connection
 
@@ -31,8 +31,7 @@ Feedthrough = dict[str, dict[str, set[str]]]
 """Instance -> output -> the inputs the output depends on directly (every output of the instance a key)."""
 
 
-@dataclass(frozen=True)
-class Read:
+class Read(NamedTuple):
     """One read of outputs of one instance."""
 
     instance: str
@@ -41,8 +40,7 @@ class Read:
     """The read takes every output of the instance and is its record of the communication point."""
 
 
-@dataclass(frozen=True)
-class Set:
+class Set(NamedTuple):
     """One set of inputs of one instance, from the reads of the same level."""
 
     target: str
@@ -51,16 +49,14 @@ class Set:
     """For each input, ``(instance, output)`` that feeds it: an output of a read of the same level."""
 
 
-@dataclass(frozen=True)
-class Level:
+class Level(NamedTuple):
     """The reads of a level, then its sets."""
 
     reads: tuple[Read, ...]
     sets: tuple[Set, ...]
 
 
-@dataclass(frozen=True)
-class Schedule:
+class Schedule(NamedTuple):
     """The exchange of one communication point: the levels in order, then the reads for the record."""
 
     levels: tuple[Level, ...]

@@ -10,8 +10,6 @@ changes them.
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import pytest
 from fmpy import read_model_description
 
@@ -190,6 +188,6 @@ def test_the_replay_refuses_a_schedule_that_reads_too_early_or_leaves_a_connecti
     with pytest.raises(AssertionError, match="every connection"):
         check_order(early, wires, feedthrough)
     (first, second) = schedule.levels
-    c_read_early = Schedule((replace(first, reads=first.reads + (Read("c", ("y",), True),)), second), ())
+    c_read_early = Schedule((first._replace(reads=first.reads + (Read("c", ("y",), True),)), second), ())
     with pytest.raises(AssertionError, match=r"c.y read in level 0 before \['u'\]"):
         check_order(c_read_early, wires, feedthrough)

@@ -10,8 +10,7 @@ are the positions in the list.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Optional
+from typing import NamedTuple, Optional
 
 PARAMETER = "parameter"
 INPUT = "input"
@@ -45,9 +44,25 @@ UNITS: dict[str, dict[str, int]] = {
 """SI units by their FMI name, as exponents of the SI base units (UnitDefinitions)."""
 
 
-@dataclass(frozen=True)
-class Variable:
-    """One FMI scalar variable.
+class _VariableFields(NamedTuple):
+    """The fields of a :class:`Variable`, in the order of its positional arguments."""
+
+    name: str
+    causality: str
+    description: str
+    unit: Optional[str] = None
+    start: float = 0.0
+    type: str = REAL
+    depends_on: tuple[str, ...] = ()
+    minimum: Optional[float] = None
+    maximum: Optional[float] = None
+    nominal: Optional[float] = None
+    derivative_of: Optional[str] = None
+    """For the derivative of a continuous state (a local ``der(x)``): the name of the state's variable."""
+
+
+class Variable(_VariableFields):
+    """One FMI scalar variable: an immutable named tuple, checked when it is made.
 
     ``depends_on`` names, for an output, the inputs it depends on directly
     (its value at a communication point changes when they are set, before the
@@ -69,20 +84,10 @@ class Variable:
     unit (a load of 3e4 N, a step response of 1e-5 rad/(N m s)) needs it.
     """
 
-    name: str
-    causality: str
-    description: str
-    unit: Optional[str] = None
-    start: float = 0.0
-    type: str = REAL
-    depends_on: tuple[str, ...] = ()
-    minimum: Optional[float] = None
-    maximum: Optional[float] = None
-    nominal: Optional[float] = None
-    derivative_of: Optional[str] = None
-    """For the derivative of a continuous state (a local ``der(x)``): the name of the state's variable."""
+    __slots__ = ()
 
-    def __post_init__(self):
+    def __new__(cls, *args, **kwargs):
+        self = super().__new__(cls, *args, **kwargs)
         if self.minimum is not None and self.maximum is not None and not self.minimum <= self.maximum:
             raise ValueError(f"variable {self.name}: minimum {self.minimum!r} > maximum {self.maximum!r}")
         if self.causality != OUTPUT and not ((self.minimum is None or self.minimum <= self.start)
@@ -99,6 +104,7 @@ class Variable:
             raise ValueError(f"variable {self.name}: only outputs have dependencies")
         if self.derivative_of is not None and self.causality != LOCAL:
             raise ValueError(f"variable {self.name}: only a local variable is the derivative of a state")
+        return self
 
     @property
     def variability(self) -> str:
@@ -117,8 +123,7 @@ DERIVATIVE_UNITS = {"m": "m/s", "m/s": "m/s2", "rad": "rad/s", "rad/s": "rad/s2"
 """The unit of a state's time derivative, by the state's unit."""
 
 
-@dataclass(frozen=True)
-class ContinuousState:
+class ContinuousState(NamedTuple):
     """One continuous state of Model Exchange: the variable that holds it, and its derivative's.
 
     ``variable`` names an output of the shell whose value is the state (the

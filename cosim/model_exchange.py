@@ -73,7 +73,7 @@ import bisect
 import ctypes
 import math
 from dataclasses import dataclass
-from typing import Callable, Iterable, Sequence
+from typing import Callable, Iterable, NamedTuple, Sequence
 
 import numpy as np
 from fmpy.fmi1 import FMICallException
@@ -117,8 +117,7 @@ class Statistics:
     """Events at an input breakpoint or an instance's next event time."""
 
 
-@dataclass(frozen=True)
-class Partials:
+class Partials(NamedTuple):
     """The partial derivatives of one instance at a point, the blocks of its directional derivatives.
 
     ``x`` its states, ``u`` its connected inputs, ``y`` its outputs that feed

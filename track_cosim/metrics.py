@@ -18,8 +18,7 @@ these figures from here, so that they cannot disagree about the same run.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import numpy as np
 
@@ -44,8 +43,7 @@ def cg_path_radius(u, v, r):
 
 
 # ---- settled -----------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class SettleCriterion:
+class SettleCriterion(NamedTuple):
     """When a run counts as settled: it has reached a stationary motion (a circle or a straight line).
 
     At a time ``t`` the criterion holds when over the window ``[t - window, t]``
@@ -101,8 +99,7 @@ class SettleCriterion:
         return self.speed_floor + self.relative * np.abs(mean_speed)
 
 
-@dataclass(frozen=True)
-class Settling:
+class Settling(NamedTuple):
     """The final window of a run: whether it settled, when, and its mean motion."""
 
     settled: bool
@@ -209,8 +206,7 @@ def drum_stop_time(time, drum_speed, omega_brake_s: float) -> float:
 
 
 # ---- one run -----------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class RunFigures:
+class RunFigures(NamedTuple):
     """The summary figures of one recorded run."""
 
     settling: Settling

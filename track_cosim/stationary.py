@@ -44,8 +44,9 @@ equations of motion about it.
 from __future__ import annotations
 
 import math
-from functools import lru_cache
 from dataclasses import dataclass, fields, is_dataclass, replace
+from functools import lru_cache
+from typing import NamedTuple
 
 import numpy as np
 from scipy.optimize import brentq, minimize_scalar, root
@@ -155,8 +156,7 @@ MAX_SLIP_ANGLE = math.radians(75.0)
 """The curve of turns is followed up to this side-slip angle of the CG (|atan2(v, u)|)."""
 
 
-@dataclass(frozen=True)
-class CurvePoint:
+class CurvePoint(NamedTuple):
     """A stationary turn at some belt-speed ratio: a point of the curve :func:`stationary_curve` follows."""
 
     yaw_rate: float
@@ -520,8 +520,7 @@ def critical_speed(ratio: float, chassis_parameters: ChassisParameters | None = 
     return 0.5 * (low + high)
 
 
-@dataclass(frozen=True)
-class Stability:
+class Stability(NamedTuple):
     """The linearised speed-held vehicle about a stationary turn (see :func:`stability`)."""
 
     jacobian: tuple[tuple[float, float], tuple[float, float]]

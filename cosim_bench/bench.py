@@ -228,6 +228,8 @@ FAMILY_K_B = (1.2, 1.5, 2.0, 3.0, 5.0)
 """The brake-steer family's brake ratios: one 10 s run each."""
 FAMILY_STOP = 10.0
 """The simulated time of each run of the family, s."""
+FAMILY_WALL_LIMIT = 0.1
+"""The family's five runs, set-ups included, must not take longer than this, s (wall)."""
 
 
 def family_step(ssp: Path, quick: bool) -> tuple[float, list[tuple[float, float]]]:
@@ -334,6 +336,9 @@ def main(argv=None) -> int:
           f"{family['family'] / family['floor family']:5.2f} x floor   (5 runs x 10 s at {chosen:g} s, set-ups "
           f"included; the floor's same runs {family['floor family']:.3f} s; yaw rate at 10 s vs "
           f"{'1e-3' if args.quick else '1e-4'} s run: {tried})")
+    met = family["family"] <= FAMILY_WALL_LIMIT
+    print(f"target brake-steer family: {family['family']:7.3f} s <= {FAMILY_WALL_LIMIT:.3f} s wall   "
+          f"{'met' if met else 'NOT MET'}   ({family['family'] / family['floor family']:.2f} x the floor's same runs)")
     wheels = {n: _scenario_run(ssp, replace(scenario, parameters={**scenario.parameters, "track_left.n": n,
                                                                   "track_right.n": n}), step)
               for n in (3, 5, 10, 20)}

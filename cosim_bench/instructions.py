@@ -57,6 +57,17 @@ FORCE_LAW_ARGS = (4.0, 0.1, 0.3, 58860.0, 5886.0, 3.9)
 """The arguments of every counted Track.respond (the benchmark's wall time uses the same)."""
 
 
+TARGETS = {
+    "vehicle step": (400e3, ""),
+    "one run's set-up": (486e6 / 4, "a quarter of 486 M, an earlier tree's count"),
+    "force law": (32.2e3 / 3, "a third of 32.2 k, an earlier tree's count"),
+    "process start": (2.585e9, "the tree of 01d2a10, counted the same way on this machine"),
+}
+"""The instruction counts each figure must not exceed: (limit, where the limit comes from)."""
+FORCE_LAW_WALL_LIMIT = 1e-6
+"""The force law's wall time per evaluation must not exceed this, s."""
+
+
 PACKAGES = ("fmu_kit", "fmu_build", "track_fmu", "vehicle_fmus", "cosim", "track_cosim", "cosim_bench")
 """The project's packages, whose bytecode the counted processes find compiled."""
 
@@ -229,10 +240,28 @@ def report(ssp: Path, repeats: int = 7, profile: bool = False) -> int:
     print(f"force law alone, n = {FORCE_LAW_N}                  {_si(counts.per_evaluation)} "
           f"instructions/evaluation {1e6 * wall_law:9.2f} us/evaluation   "
           f"(Track.respond, {EVALUATIONS[0]} and {EVALUATIONS[1]} evaluations)")
+    print()
+    for line in target_lines(counts, wall_law):
+        print(line)
     if profile:
         print()
         print(table)
     return 0
+
+
+def target_lines(counts: Counts, wall_law: float) -> list[str]:
+    """One line per target of :data:`TARGETS`: the figure, the limit, and whether it is met."""
+    figures = {"vehicle step": counts.per_step, "one run's set-up": counts.per_setup,
+               "force law": counts.per_evaluation, "process start": counts.one_run}
+    lines = []
+    for name, (limit, origin) in TARGETS.items():
+        met = figures[name] <= limit
+        lines.append(f"target {name + ':':18s} {_si(figures[name])} <= {_si(limit)}   "
+                     f"{'met' if met else 'NOT MET'}{f'   ({origin})' if origin else ''}")
+    met = wall_law <= FORCE_LAW_WALL_LIMIT
+    lines.append(f"target force law wall:   {1e6 * wall_law:7.2f} us <= {1e6 * FORCE_LAW_WALL_LIMIT:7.2f} us  "
+                 f"{'met' if met else 'NOT MET'}   (n = {FORCE_LAW_N}, Track.respond)")
+    return lines
 
 
 class Profile:

@@ -68,6 +68,7 @@ from cosim.third_party import run_ecos, run_libcosim
 from track_cosim.building import FMUS, default_dist, package_folder
 from track_cosim.scenario import Scenario, load, run_scenario, run_scenarios, scenario_setup
 from track_cosim.vehicle import MOTION, SYSTEMS
+from cosim_bench.counted import FORCE_LAW_ARGS
 
 FLOOR_INSTANCES = 4
 
@@ -220,7 +221,7 @@ def _in_process_run(ssp: Path, scenario: Scenario, step: float):
 def force_law_time(n: int, repeats: int = 7, calls: int = 2000) -> float:
     """Seconds per Track.respond at n road wheels (a turning, sliding track)."""
     track = Track(TrackParameters(n=n))
-    return _median_time(lambda: [track.respond(4.0, 0.1, 0.3, 58860.0, 5886.0, 3.9) for _ in range(calls)],
+    return _median_time(lambda: [track.respond(*FORCE_LAW_ARGS) for _ in range(calls)],
                         repeats) / calls
 
 

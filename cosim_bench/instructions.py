@@ -7,7 +7,8 @@ the machine, so these figures repeat within a few percent where the wall
 times of a shared machine swing by a factor of two.  Python cannot switch
 callgrind's collection on and off around a part of a run, so every figure is
 the difference of two whole processes (each ``python -m
-cosim_bench.instructions --child ...`` under ``valgrind --tool=callgrind``):
+cosim_bench.counted ...`` under ``valgrind --tool=callgrind``, a module that
+imports only what the counted work needs):
 
 - per vehicle step: a 100- and a 1100-step brake-steer run at 1e-3 s
   (``TrackedVehicle.ssp``, :func:`track_cosim.scenario.run_scenario`), the
@@ -45,16 +46,12 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
-STEP = 1e-3
-"""The communication step of the counted runs, s."""
+from cosim_bench.counted import FORCE_LAW_N, STEP
+
 SHORT, LONG = 100, 1100
 """The two run lengths, in steps."""
 EVALUATIONS = (1000, 11000)
 """The two force-law evaluation counts."""
-FORCE_LAW_N = 5
-"""Road wheels of the counted force law."""
-FORCE_LAW_ARGS = (4.0, 0.1, 0.3, 58860.0, 5886.0, 3.9)
-"""The arguments of every counted Track.respond (the benchmark's wall time uses the same)."""
 
 
 TARGETS = {
@@ -119,8 +116,8 @@ def total_instructions(callgrind_file: Path) -> int:
 
 
 def child_command(arguments: list[str]) -> list[str]:
-    """The Python command of one counted process (:func:`child`)."""
-    return [sys.executable, "-m", "cosim_bench.instructions", "--child", *arguments]
+    """The Python command of one counted process (:mod:`cosim_bench.counted`)."""
+    return [sys.executable, "-m", "cosim_bench.counted", *arguments]
 
 
 def count(valgrind: str, arguments: list[str], out_file: Path, extra_options: tuple[str, ...] = ()) -> int:
@@ -422,32 +419,3 @@ def profile_table(vehicle: tuple[Path, Path], hollow: tuple[Path, Path], steps: 
                 f"{empty['ctypes'] / 1e3:.0f} k, shim {empty['shim'] / 1e3:.0f} k, FmuSlave "
                 f"{empty['slaves'] / 1e3:.0f} k |")
     return "\n".join(rows)
-
-
-def child(argv: list[str]) -> int:
-    """One counted process: ``vehicle SSP STEPS RUNS`` or ``force-law EVALUATIONS``."""
-    if argv[0] == "vehicle":
-        from track_cosim.scenario import load, run_scenario
-
-        ssp, steps, runs = Path(argv[1]), int(argv[2]), int(argv[3])
-        scenario = load("brake-steer")
-        for _ in range(runs):
-            run_scenario(scenario, ssp, step=STEP, stop_time=steps * STEP)
-        return 0
-    if argv[0] == "force-law":
-        from track_fmu.track import Track, TrackParameters
-
-        track = Track(TrackParameters(n=FORCE_LAW_N))
-        respond = track.respond
-        for _ in range(int(argv[1])):
-            respond(*FORCE_LAW_ARGS)
-        return 0
-    print(f"error: unknown child {argv[0]!r}", file=sys.stderr)
-    return 2
-
-
-if __name__ == "__main__":
-    if sys.argv[1:2] != ["--child"]:
-        print("usage: python -m cosim_bench.bench --instructions [--dist DIR]", file=sys.stderr)
-        sys.exit(2)
-    sys.exit(child(sys.argv[2:]))

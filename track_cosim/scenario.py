@@ -34,18 +34,22 @@ from __future__ import annotations
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
 from cosim.master import Master
-from cosim.model_exchange import DEFAULT_RTOL, ModelExchange
 from cosim.results import Result
 from cosim.ssp import instance_variables
 from .stationary import brake_steer_torques
 from .vehicle import SYSTEM_NAME, physical_system, running_start
 
+if TYPE_CHECKING:  # imported where a Model Exchange run needs it: a co-simulation run never loads it
+    from cosim.model_exchange import ModelExchange
+
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
+DEFAULT_RTOL = 1e-4
+"""The relative tolerance of a Model Exchange run that names none (``track-cosim --rtol``)."""
 
 
 @dataclass
@@ -112,7 +116,11 @@ class Interface:
 
     def master(self, ssp: Path) -> Master | ModelExchange:
         """The master of the SSP file ``ssp`` for this interface (a context manager)."""
-        return ModelExchange(ssp, rtol=self.rtol) if self.model_exchange else Master(ssp)
+        if self.model_exchange:
+            from cosim.model_exchange import ModelExchange
+
+            return ModelExchange(ssp, rtol=self.rtol)
+        return Master(ssp)
 
     def set_inputs(self, master: Master | ModelExchange, scenario: "Scenario", overrides: dict | None) -> None:
         """Give ``master`` the scenario's input signals (and, in Model Exchange, their breakpoints)."""

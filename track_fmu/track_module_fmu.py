@@ -264,6 +264,9 @@ class TrackModuleSlave(FmuSlave):
         self.drive_mode = value("drive_mode")
         self.radius = 0.5 * parameters.D_drive
         self._no_wheels = (0.0,) * (MAX_WHEELS - parameters.n)  # the loads of the wheels beyond n
+        # what every step reads, bound once (an attribute of a compiled object is boxed at each read)
+        self._torque_driven = self.drive_mode == DRIVE_TORQUE
+        self._J_drive, self._sin_alpha = parameters.J_drive, self.model.sin_alpha
         return []
 
     def start_states(self):
@@ -280,27 +283,26 @@ class TrackModuleSlave(FmuSlave):
         ``|F_L| sin(alpha)`` (eq. 3.2) that starts the force law's tension
         iteration (0 where it is not known).
         """
-        if self.drive_mode == DRIVE_VELOCITY:
+        if not self._torque_driven:
             return self.values[self._v_belt_cmd], 0.0
-        s = self.state
-        if not s.stepped:
-            return s.omega_step_start * self.radius, 0.0
-        p = self.model.parameters
-        omega = step_torque_driven(self.model, v_x, v_y, omega_z, load, pitch_moment,
-                                   s.omega_step_start, s.tau_held, s.derivative_step)
-        force = (s.tau_held - p.J_drive * (omega - s.omega_step_start) / s.derivative_step) / self.radius
-        return omega * self.radius, abs(force) * self.model.sin_alpha
+        omega_start, tau_held, step, stepped = self.state  # (one unpacking: a field read is a Python call)
+        radius = self.radius
+        if not stepped:
+            return omega_start * radius, 0.0
+        omega = step_torque_driven(self.model, v_x, v_y, omega_z, load, pitch_moment, omega_start, tau_held, step)
+        force = (tau_held - self._J_drive * (omega - omega_start) / step) / radius
+        return omega * radius, abs(force) * self._sin_alpha
 
     def compute_outputs(self):
-        inputs, model, radius = self._input_values(self.values), self.model, self.radius
-        v_belt, unloading = self._belt_speed(*inputs)
-        r = model.respond(*inputs, v_belt, unloading)
-        wheel_loads = r.wheel_loads
-        derivatives, sprocket_admittance = step_derivatives(
-            model, wheel_loads, inputs[0], inputs[1], inputs[2], v_belt, self.state.derivative_step,
-            self.drive_mode == DRIVE_TORQUE)
-        return (r.F_L, r.F_T, r.M_z, r.x_G, r.C_G, v_belt / radius, v_belt, r.F_L * radius, r.e_x, r.e_y,
-                *derivatives, sprocket_admittance, *wheel_loads, *self._no_wheels, r.n_contact)
+        v_x, v_y, omega_z, load, pitch_moment = self._input_values(self.values)
+        model, radius = self.model, self.radius
+        v_belt, unloading = self._belt_speed(v_x, v_y, omega_z, load, pitch_moment)
+        F_L, F_T, M_z, wheel_loads, x_G, C_G, e_x, e_y, n_contact, _ = model.respond(
+            v_x, v_y, omega_z, load, pitch_moment, v_belt, unloading)._values()  # (read from Python in one call)
+        derivatives, sprocket_admittance = step_derivatives(model, wheel_loads, v_x, v_y, omega_z, v_belt,
+                                                            self.state.derivative_step, self._torque_driven)
+        return (F_L, F_T, M_z, x_G, C_G, v_belt / radius, v_belt, F_L * radius, e_x, e_y,
+                *derivatives, sprocket_admittance, *wheel_loads, *self._no_wheels, n_contact)
 
     def analytic_derivatives(self):
         """Forces, sprocket and belt speed, reaction torque and wheel loads (:mod:`track_fmu.partials`).
@@ -361,4 +363,4 @@ class TrackModuleSlave(FmuSlave):
     def advance(self, step):
         """Start a new step: the belt speed now is its start, the drive torque at the drive line's speeds is held."""
         values = self.values  # the outputs are those of the inputs set now (do_step refreshed them)
-        self.state = BeltStep(values[self._omega_drive], drive_torque(*self._drive(values)), step, 1)
+        self.state = tuple.__new__(BeltStep, (values[self._omega_drive], drive_torque(*self._drive(values)), step, 1))

@@ -187,14 +187,12 @@ class ChassisSlave(FmuSlave):
 
     def compute_outputs(self):
         s = self.state
-        tracks = self.model.track_inputs(s)
-        a_x, a_y = s.a_x, s.a_y
+        left, right = self.model.track_inputs(s)
+        X, Y, psi, u, v, r, heave, roll, pitch, _, _, _, a_x, a_y = s  # (one unpacking: a field read is a call)
         if self.model_exchange:  # those of the forces now: du/dt - v r, dv/dt + u r
             rates = self.model.rates(s, self._forces())
-            a_x, a_y = rates[3] - s.v * s.r, rates[4] + s.u * s.r
-        return (tracks[0] + tracks[1]
-                + (s.X, s.Y, s.psi, s.u, s.v, s.r, a_x, a_y, math.hypot(s.u, s.v),
-                   s.roll, s.pitch, s.heave))
+            a_x, a_y = rates[3] - v * r, rates[4] + u * r
+        return left + right + (X, Y, psi, u, v, r, a_x, a_y, math.hypot(u, v), roll, pitch, heave)
 
     def _forces(self) -> list[TrackForces]:
         values, (left, right) = self.values, self._track_forces

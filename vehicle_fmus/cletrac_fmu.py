@@ -67,7 +67,7 @@ from fmu_kit.variables import (INPUT, OUTPUT, PARAMETER, ContinuousState, Variab
 from pythonfmu import DefaultExperiment
 
 from .cletrac import (CletracParameters, DriveLine, Inputs, advance, brake_mode, brake_mode_indicators, brake_torque,
-                      coupled_step, coupling, piece_brake_torque, rates, speeds, start)
+                      _speeds, coupled_step, coupling, piece_brake_torque, rates, start)
 
 _defaults = CletracParameters()
 
@@ -195,6 +195,7 @@ class CletracTransmissionSlave(FmuSlave):
         problems = parameters.problems()
         if not problems:
             self.model = parameters
+            self._U_p, self._omega_s = parameters.U_p, parameters.omega_brake_s  # (read at every step)
         return problems
 
     def start_states(self):
@@ -202,19 +203,20 @@ class CletracTransmissionSlave(FmuSlave):
 
     def compute_outputs(self):
         p, u, s = self.model, self._input_values(), self.state
-        now = speeds(p.U_p, s.omega_c, s.delta)
+        omega_c = s.omega_c
+        now = _speeds(self._U_p, omega_c, s.delta)  # (a plain tuple, in the order of cletrac.Speeds)
         solved = coupled_step(p, s, u)
         self._solved = (s, u, solved)
         handed = coupling(p, s, u, solved)
+        M_brake_left, M_brake_right = u[1:3]
         if self.model_exchange:
             pieces = self._pieces()
-            brakes = (-piece_brake_torque(u.M_brake_left, p.omega_brake_s, pieces[0], now.omega_brake_left),
-                      -piece_brake_torque(u.M_brake_right, p.omega_brake_s, pieces[1], now.omega_brake_right))
+            brakes = (-piece_brake_torque(M_brake_left, self._omega_s, pieces[0], now[0]),
+                      -piece_brake_torque(M_brake_right, self._omega_s, pieces[1], now[1]))
         else:
-            brakes = (-brake_torque(u.M_brake_left, now.omega_brake_left, p.omega_brake_s),
-                      -brake_torque(u.M_brake_right, now.omega_brake_right, p.omega_brake_s))
-        return (*handed, s.omega_c, now.omega_brake_left, now.omega_brake_right,
-                now.omega_shaft_left, now.omega_shaft_right, *brakes)
+            brakes = (-brake_torque(M_brake_left, now[0], self._omega_s),
+                      -brake_torque(M_brake_right, now[1], self._omega_s))
+        return (*handed, omega_c, *now, *brakes)
 
     def _pieces(self) -> tuple[int, int]:
         """The drums' modes (before the first choice, the pieces of their speeds)."""
@@ -231,8 +233,7 @@ class CletracTransmissionSlave(FmuSlave):
 
     def _drums(self) -> tuple[float, float]:
         s = self.state
-        now = speeds(self.model.U_p, s.omega_c, s.delta)
-        return now.omega_brake_left, now.omega_brake_right
+        return _speeds(self._U_p, s.omega_c, s.delta)[:2]
 
     def select_modes(self):
         omega_s, started = self.model.omega_brake_s, bool(self.modes)
@@ -245,7 +246,8 @@ class CletracTransmissionSlave(FmuSlave):
                      for z in brake_mode_indicators(mode, omega, omega_s))
 
     def advance(self, step_size):
-        s, u = self.state, self._input_values()
-        known_state, known_inputs, solved = self._solved
-        reusable = solved if known_state is s and known_inputs == u else None  # the same solve: made once
-        self.state = advance(self.model, s, u, step_size, reusable)
+        s = self.state
+        known_state, u, solved = self._solved  # the communication point's solve, made once if it is this one
+        if known_state is not s or u != self._inputs(self.values):
+            u, solved = self._input_values(), None
+        self.state = advance(self.model, s, u, step_size, solved)

@@ -301,8 +301,8 @@ class TrackModuleSlave(FmuSlave):
             v_x, v_y, omega_z, load, pitch_moment, v_belt, unloading)._values()  # (read from Python in one call)
         derivatives, sprocket_admittance = step_derivatives(model, wheel_loads, v_x, v_y, omega_z, v_belt,
                                                             self.state.derivative_step, self._torque_driven)
-        return (F_L, F_T, M_z, x_G, C_G, v_belt / radius, v_belt, F_L * radius, e_x, e_y,
-                *derivatives, sprocket_admittance, *wheel_loads, *self._no_wheels, n_contact)
+        return [F_L, F_T, M_z, x_G, C_G, v_belt / radius, v_belt, F_L * radius, e_x, e_y,
+                *derivatives, sprocket_admittance, *wheel_loads, *self._no_wheels, n_contact]
 
     def analytic_derivatives(self):
         """Forces, sprocket and belt speed, reaction torque and wheel loads (:mod:`track_fmu.partials`).

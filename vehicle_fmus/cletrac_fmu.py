@@ -216,7 +216,7 @@ class CletracTransmissionSlave(FmuSlave):
         else:
             brakes = (-brake_torque(M_brake_left, now[0], self._omega_s),
                       -brake_torque(M_brake_right, now[1], self._omega_s))
-        return (*handed, omega_c, *now, *brakes)
+        return [*handed, omega_c, *now, *brakes]
 
     def _pieces(self) -> tuple[int, int]:
         """The drums' modes (before the first choice, the pieces of their speeds)."""

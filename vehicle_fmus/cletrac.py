@@ -200,11 +200,12 @@ class Speeds(NamedTuple):
 
 def speeds(U_p: float, omega_c: float, delta: float) -> Speeds:
     """Drum and output-shaft speeds from the carrier speed and ``delta = omega_bL - omega_c`` (A.16-A.19)."""
-    return Speeds._make(_speeds(U_p, omega_c, delta))
+    return Speeds._make(speed_values(U_p, omega_c, delta))
 
 
-def _speeds(U_p: float, omega_c: float, delta: float) -> tuple[float, float, float, float]:
-    """:func:`speeds` as a plain tuple, in the order of :class:`Speeds` (unboxed in compiled code)."""
+def speed_values(U_p: float, omega_c: float, delta: float) -> tuple[float, float, float, float]:
+    """:func:`speeds` as a plain tuple, in the order of :class:`Speeds` (unboxed in compiled code, no
+    interpreted ``Speeds._make`` from the shell)."""
     return omega_c + delta, omega_c - delta, omega_c + U_p * delta, omega_c - U_p * delta
 
 
@@ -411,7 +412,7 @@ def step(p: CletracParameters, state: TransmissionState, M_engine: float, brake_
     """
     U_p, U_t, omega_s = p.U_p, p.U_t, p.omega_brake_s
     omega_c0, delta0, twist_left0, twist_right0 = state
-    now = _speeds(U_p, omega_c0, delta0)  # the Speeds order: brake left, brake right, shaft left, shaft right
+    now = speed_values(U_p, omega_c0, delta0)  # the Speeds order: brake left, brake right, shaft left, shaft right
     E = p.K_shaft * h + p.c_shaft
     tau_left0, q_left = _shaft_end_torque(p.K_shaft, U_t, E, twist_left0, now[2], left)
     tau_right0, q_right = _shaft_end_torque(p.K_shaft, U_t, E, twist_right0, now[3], right)
@@ -443,7 +444,7 @@ def step(p: CletracParameters, state: TransmissionState, M_engine: float, brake_
     omega_c1, delta1 = omega_c0 + d_omega_c, delta0 + d_delta
     tau_left1 = tau_left0 + q_left * (d_omega_c + U_p * d_delta)
     tau_right1 = tau_right0 + q_right * (d_omega_c - U_p * d_delta)
-    end = _speeds(U_p, omega_c1, delta1)
+    end = speed_values(U_p, omega_c1, delta1)
     p_left, p_right = q_left * U_t, q_right * U_t  # E/D: d(tau_0)/d(omega_d0) is -p
     mixing = 1.0 / (U_t * U_t)
     return StepResult(
@@ -524,12 +525,12 @@ class _BrakedSystem:
 
     def pieces_of(self, increments: tuple[float, float]) -> tuple[int, int]:
         """The brake pieces the drums are in after ``increments``."""
-        drums = _speeds(self.U_p, self.omega_c0 + increments[0], self.delta0 + increments[1])
+        drums = speed_values(self.U_p, self.omega_c0 + increments[0], self.delta0 + increments[1])
         return _piece(drums[0], self.omega_s), _piece(drums[1], self.omega_s)
 
     def violation(self, pieces: tuple[int, int], increments: tuple[float, float]) -> float:
         """How far the drums after ``increments`` lie outside ``pieces`` (0: the root of those pieces)."""
-        drums = _speeds(self.U_p, self.omega_c0 + increments[0], self.delta0 + increments[1])
+        drums = speed_values(self.U_p, self.omega_c0 + increments[0], self.delta0 + increments[1])
         return (_violation(self.brake_left, self.omega_s, pieces[0], drums[0])
                 + _violation(self.brake_right, self.omega_s, pieces[1], drums[1]))
 
@@ -542,7 +543,7 @@ def rates(p: CletracParameters, s: "DriveLine", u: "Inputs", pieces: tuple[int, 
     right; :func:`brake_mode`).
     """
     U_p, U_t = p.U_p, p.U_t
-    now = _speeds(U_p, s.omega_c, s.delta)
+    now = speed_values(U_p, s.omega_c, s.delta)
     tau_left = shaft_torque(p, s.twist_left, now[2], u.omega_drive_left)
     tau_right = shaft_torque(p, s.twist_right, now[3], u.omega_drive_right)
     M_5 = piece_brake_torque(u.M_brake_left, p.omega_brake_s, pieces[0], now[0])
@@ -634,7 +635,7 @@ def coupling(p: CletracParameters, s: DriveLine, u: Inputs, solved: StepResult |
         return Coupling(result.tau_left, result.tau_right, result.dtau_left_domega_left,
                         result.dtau_right_domega_right, result.dtau_cross, result.dtau_cross,
                         u.omega_drive_left, u.omega_drive_right)
-    now = _speeds(p.U_p, s.omega_c, s.delta)
+    now = speed_values(p.U_p, s.omega_c, s.delta)
     return Coupling(shaft_torque(p, s.twist_left, now[2], u.omega_drive_left),
                     shaft_torque(p, s.twist_right, now[3], u.omega_drive_right), -p.c_shaft, -p.c_shaft, 0.0, 0.0,
                     u.omega_drive_left, u.omega_drive_right)

@@ -67,7 +67,7 @@ from fmu_kit.variables import (INPUT, OUTPUT, PARAMETER, ContinuousState, Variab
 from pythonfmu import DefaultExperiment
 
 from .cletrac import (CletracParameters, DriveLine, Inputs, advance, brake_mode, brake_mode_indicators, brake_torque,
-                      _speeds, coupled_step, coupling, piece_brake_torque, rates, start)
+                      coupled_step, coupling, piece_brake_torque, rates, speed_values, start)
 
 _defaults = CletracParameters()
 
@@ -204,7 +204,7 @@ class CletracTransmissionSlave(FmuSlave):
     def compute_outputs(self):
         p, u, s = self.model, self._input_values(), self.state
         omega_c = s.omega_c
-        now = _speeds(self._U_p, omega_c, s.delta)  # (a plain tuple, in the order of cletrac.Speeds)
+        now = speed_values(self._U_p, omega_c, s.delta)  # (a plain tuple, in the order of cletrac.Speeds)
         solved = coupled_step(p, s, u)
         self._solved = (s, u, solved)
         handed = coupling(p, s, u, solved)
@@ -233,7 +233,7 @@ class CletracTransmissionSlave(FmuSlave):
 
     def _drums(self) -> tuple[float, float]:
         s = self.state
-        return _speeds(self._U_p, s.omega_c, s.delta)[:2]
+        return speed_values(self._U_p, s.omega_c, s.delta)[:2]
 
     def select_modes(self):
         omega_s, started = self.model.omega_brake_s, bool(self.modes)

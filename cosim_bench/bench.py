@@ -219,10 +219,18 @@ def _in_process_run(ssp: Path, scenario: Scenario, step: float):
 
 
 def force_law_time(n: int, repeats: int = 7, calls: int = 2000) -> float:
-    """Seconds per Track.respond at n road wheels (a turning, sliding track)."""
-    track = Track(TrackParameters(n=n))
-    return _median_time(lambda: [track.respond(*FORCE_LAW_ARGS) for _ in range(calls)],
-                        repeats) / calls
+    """Seconds per Track.respond at n road wheels (a turning, sliding track).
+
+    Each response is dropped as the FMU drops it (and as the counted
+    evaluations of :mod:`cosim_bench.counted` do): keeping them in a list
+    would time the list's allocations along with the force law.
+    """
+    respond = Track(TrackParameters(n=n)).respond
+
+    def evaluations():
+        for _ in range(calls):
+            respond(*FORCE_LAW_ARGS)
+    return _median_time(evaluations, repeats) / calls
 
 
 FAMILY_K_B = (1.2, 1.5, 2.0, 3.0, 5.0)

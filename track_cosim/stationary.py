@@ -139,8 +139,8 @@ def _solve(speed, unpack, guess, vehicle: Balance, what: str) -> SteadyTurn:
     solution = root(lambda z: _balance(speed, *unpack(z), vehicle)[0], guess,
                     method="hybr", options={"xtol": 1e-13})
     r, v, belts, q = unpack([float(x) for x in solution.x])
-    residuals = _balance(speed, r, v, belts, q, vehicle)[0]
-    if not solution.success or max(abs(x) for x in residuals) > _RESIDUAL or not r > 0.0:
+    # hybrd returns the balance at the x it returns (solution.fun): checked without evaluating it again
+    if not solution.success or max(abs(x) for x in solution.fun) > _RESIDUAL or not r > 0.0:
         raise NoStationaryTurn(f"no stationary turn at u = {speed!r} m/s with {what}: the balance "
                                f"equations have no solution ({' '.join(solution.message.split())})")
     return _turn(speed, r, v, belts, q, vehicle)

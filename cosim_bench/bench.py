@@ -69,6 +69,7 @@ from track_cosim.building import FMUS, default_dist, package_folder
 from track_cosim.scenario import Scenario, load, run_scenario, run_scenarios, scenario_setup
 from track_cosim.vehicle import MOTION, SYSTEMS
 from cosim_bench.counted import FORCE_LAW_ARGS
+from cosim_bench.instructions import report, target_line
 
 FLOOR_INSTANCES = 4
 
@@ -301,7 +302,6 @@ def main(argv=None) -> int:
         print(f"error: no system file {ssp}; build it with 'track-cosim build --dest DIR'", file=sys.stderr)
         return 2
     if args.instructions:
-        from cosim_bench.instructions import report
         return report(ssp, 3 if args.quick else 7, profile=args.profile)
     repeats = 3 if args.quick else 7
     step = 0.01
@@ -345,9 +345,9 @@ def main(argv=None) -> int:
           f"{family['family'] / family['floor family']:5.2f} x floor   (5 runs x 10 s at {chosen:g} s, set-ups "
           f"included; the floor's same runs {family['floor family']:.3f} s; yaw rate at 10 s vs "
           f"{'1e-3' if args.quick else '1e-4'} s run: {tried})")
-    met = family["family"] <= FAMILY_WALL_LIMIT
-    print(f"target brake-steer family: {family['family']:7.3f} s <= {FAMILY_WALL_LIMIT:.3f} s wall   "
-          f"{'met' if met else 'NOT MET'}   ({family['family'] / family['floor family']:.2f} x the floor's same runs)")
+    print(target_line("brake-steer family", f"{family['family']:7.3f} s", f"{FAMILY_WALL_LIMIT:7.3f} s",
+                      family["family"] <= FAMILY_WALL_LIMIT,
+                      f"wall; {family['family'] / family['floor family']:.2f} x the floor's same runs"))
     wheels = {n: _scenario_run(ssp, replace(scenario, parameters={**scenario.parameters, "track_left.n": n,
                                                                   "track_right.n": n}), step)
               for n in (3, 5, 10, 20)}

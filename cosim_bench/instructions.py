@@ -247,18 +247,20 @@ def report(ssp: Path, repeats: int = 7, profile: bool = False) -> int:
 
 
 def target_lines(counts: Counts, wall_law: float) -> list[str]:
-    """One line per target of :data:`TARGETS`: the figure, the limit, and whether it is met."""
+    """One line per target of :data:`TARGETS`, then the force law's wall time (:func:`target_line`)."""
     figures = {"vehicle step": counts.per_step, "one run's set-up": counts.per_setup,
                "force law": counts.per_evaluation, "process start": counts.one_run}
-    lines = []
-    for name, (limit, origin) in TARGETS.items():
-        met = figures[name] <= limit
-        lines.append(f"target {name + ':':18s} {_si(figures[name])} <= {_si(limit)}   "
-                     f"{'met' if met else 'NOT MET'}{f'   ({origin})' if origin else ''}")
-    met = wall_law <= FORCE_LAW_WALL_LIMIT
-    lines.append(f"target force law wall:   {1e6 * wall_law:7.2f} us <= {1e6 * FORCE_LAW_WALL_LIMIT:7.2f} us  "
-                 f"{'met' if met else 'NOT MET'}   (n = {FORCE_LAW_N}, Track.respond)")
+    lines = [target_line(name, _si(figures[name]), _si(limit), figures[name] <= limit, origin)
+             for name, (limit, origin) in TARGETS.items()]
+    lines.append(target_line("force law wall", f"{1e6 * wall_law:7.2f} us", f"{1e6 * FORCE_LAW_WALL_LIMIT:7.2f} us",
+                             wall_law <= FORCE_LAW_WALL_LIMIT, f"n = {FORCE_LAW_N}, Track.respond"))
     return lines
+
+
+def target_line(name: str, figure: str, limit: str, met: bool, note: str = "") -> str:
+    """A target's line of the benchmark: its figure, its limit, met or NOT MET, and a note in parentheses."""
+    return f"target {name + ':':20s} {figure} <= {limit}   {'met' if met else 'NOT MET'}" + (
+        f"   ({note})" if note else "")
 
 
 class Profile:
